@@ -1,0 +1,1 @@
+"""Simulated quadrotor, wide stereo rig and obstacle worlds (PyBullet). Imports nothing from hil/ or avoidance/."""
