@@ -1,0 +1,165 @@
+"""Scenarios: YAML files in fixtures/scenarios/, loaded into validated models.
+
+An error names the file, the key and what was expected. The ``world`` block is handed to the
+vehicle package's world generator and validated by its own model.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from hil.errors import ScenarioError
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+SCENARIO_DIR = REPO_ROOT / "fixtures" / "scenarios"
+DEFAULT_SCENARIO = "forest_25x25"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class RigChoice(_Strict):
+    preset: Literal["sim", "flight"] = "sim"
+    width: int = 160
+    height: int = 120
+
+    @model_validator(mode="after")
+    def _resolution(self) -> RigChoice:
+        if (self.width, self.height) not in {(160, 120), (320, 240), (640, 480)}:
+            raise ValueError(f"resolution {self.width}x{self.height} is not one of 160x120, 320x240, 640x480")
+        return self
+
+
+class StackChoice(_Strict):
+    """How to launch the stack. ``command`` replaces the default ``python -m avoidance``;
+    the harness appends --mavlink, --camera, --calibration and --goal to it."""
+
+    command: list[str] | None = None
+    mono: Literal["oracle", "cnn"] = "oracle"
+    config: str | None = None
+    extra_args: list[str] = Field(default_factory=list)
+    kind: Literal["avoidance", "straight", "none"] = "avoidance"
+
+
+FaultKind = Literal["off", "stuck", "garbage", "delayed", "intermittent", "desync", "kill_stack", "hang_stack"]
+
+
+class Fault(_Strict):
+    at_s: float = Field(ge=0)
+    duration_s: float | None = Field(default=None, gt=0)
+    target: Literal["left", "right", "both", "stack"] = "both"
+    kind: FaultKind
+    delay_ms: float = Field(default=0.0, ge=0)
+    drop_rate: float = Field(default=0.5, ge=0, le=1)
+    skew_ms: float = Field(default=0.0)
+    garbage: Literal["noise", "black"] = "noise"
+
+
+class PassCriteria(_Strict):
+    no_collision: bool = True
+    goal_within_s: float | None = None
+    min_clearance_m: float | None = None
+    max_latency_p95_ms: float | None = None
+    expect_failsafe: bool = False
+
+
+class Scenario(_Strict):
+    name: str
+    description: str = ""
+    seed: int = 0
+    world: dict[str, Any]
+    vehicle_preset: str = "default"
+    rig: RigChoice = Field(default_factory=RigChoice)
+    duration_s: float = Field(default=60.0, gt=0)
+    frame_rate_hz: float = Field(default=10.0, gt=0, le=60)
+    latency_ms: float | None = Field(default=None, ge=0)
+    mode: Literal["lockstep", "realtime"] = "lockstep"
+    flight_altitude_m: float = Field(default=1.5, gt=0)
+    cruise_speed_mps: float | None = Field(default=None, gt=0)
+    goal_radius_m: float = Field(default=1.0, gt=0)
+    stop_on_collision: bool = True
+    stack: StackChoice = Field(default_factory=StackChoice)
+    pass_criteria: PassCriteria = Field(default_factory=PassCriteria)
+    faults: list[Fault] = Field(default_factory=list)
+    record_images: bool = True
+    record_depth: bool = False
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v: str) -> str:
+        if not v or any(c in v for c in "/\\ "):
+            raise ValueError("a scenario name is non-empty with no spaces or slashes")
+        return v
+
+    @property
+    def frame_period_ns(self) -> int:
+        return round(1e9 / self.frame_rate_hz)
+
+    @property
+    def latency_ns(self) -> int:
+        return self.frame_period_ns if self.latency_ms is None else round(self.latency_ms * 1e6)
+
+
+def _format_validation(path: Path | str, exc: ValidationError) -> str:
+    lines = [f"{path}: invalid scenario"]
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        lines.append(f"  {loc}: {err['msg']}")
+    return "\n".join(lines)
+
+
+def scenario_from_dict(data: Any, source: Path | str = "<dict>") -> Scenario:
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{source}: a scenario is a mapping of keys, got {type(data).__name__}")
+    try:
+        sc = Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise ScenarioError(_format_validation(source, exc)) from exc
+    _validate_world(sc, source)
+    return sc
+
+
+def _validate_world(sc: Scenario, source: Path | str) -> None:
+    from vehicle.worlds import WorldSpec  # the vehicle owns the world model
+
+    try:
+        WorldSpec.model_validate(sc.world)
+    except ValidationError as exc:
+        lines = [f"{source}: invalid scenario"]
+        for err in exc.errors():
+            loc = ".".join(str(p) for p in ("world", *err["loc"]))
+            lines.append(f"  {loc}: {err['msg']}")
+        raise ScenarioError("\n".join(lines)) from exc
+
+
+def resolve_scenario_path(name_or_path: str | Path) -> Path:
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        if not p.exists():
+            raise ScenarioError(f"{p}: no such scenario file")
+        return p
+    candidate = SCENARIO_DIR / f"{name_or_path}.yaml"
+    if candidate.exists():
+        return candidate
+    known = ", ".join(sorted(x.stem for x in SCENARIO_DIR.glob("*.yaml")))
+    raise ScenarioError(f"unknown scenario {name_or_path!r}; known: {known}")
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    path = resolve_scenario_path(name_or_path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"{path}: not valid YAML: {exc}") from exc
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc}") from exc
+    return scenario_from_dict(data, path)
+
+
+def list_scenarios() -> list[str]:
+    return sorted(x.stem for x in SCENARIO_DIR.glob("*.yaml"))
