@@ -43,6 +43,7 @@ class Image:
     camera_id: int
     encoding: int
     data: np.ndarray
+    capture_time_ns: int | None = None  # None: the frame set's capture time (a skewed camera differs)
 
 
 @dataclass(frozen=True)
@@ -159,7 +160,7 @@ class FrameServer:
                     encoding=img.encoding,
                     flags=flags,
                     seq=seq,
-                    capture_time_ns=capture_time_ns,
+                    capture_time_ns=capture_time_ns if img.capture_time_ns is None else img.capture_time_ns,
                     width=w,
                     height=h,
                     payload_len=len(payload),
