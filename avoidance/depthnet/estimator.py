@@ -1,0 +1,95 @@
+"""Onboard inference: both rig images in one batch through the depth network.
+
+``CnnDepthEstimator`` is what the stack's ``cnn`` mono-depth source (avoidance/mono.py) wraps.
+
+Resolution: by default every image is resized to the resolution the network was trained at (the
+checkpoint's ``train_width`` x ``train_height``, 160x120 for the shipped weights), run, and the
+depth is resized back (bilinear) to the input size. The network is fully convolutional, but it
+learnt the apparent size of obstacles at the training resolution; running at that resolution is
+both the fastest and (measured in docs/depth.md) the more accurate choice. ``native=True`` runs
+the network at the input resolution instead.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from numpy.typing import NDArray
+
+from avoidance.depthnet.checkpoint import default_weights_path, load_checkpoint
+from avoidance.depthnet.errors import InputImageError
+
+SUPPORTED_SIZES: frozenset[tuple[int, int]] = frozenset({(160, 120), (320, 240), (640, 480)})
+"""(width, height) of the rig's three resolution presets."""
+
+
+class CnnDepthEstimator:
+    """Monocular depth from RGB with the paper's network (float32 metres out, up to scale)."""
+
+    name = "cnn"
+
+    def __init__(
+        self,
+        weights_path: str | Path | None = None,
+        device: str = "cpu",
+        native: bool = False,
+    ) -> None:
+        path = Path(weights_path) if weights_path is not None else default_weights_path()
+        self.weights_path = path
+        self.device = torch.device(device)
+        self.model, self.meta = load_checkpoint(path, device=str(self.device))
+        self.native = native
+        self.train_size: tuple[int, int] = (
+            int(self.meta.get("train_width", 160)),
+            int(self.meta.get("train_height", 120)),
+        )
+        if self.device.type == "cpu":
+            self.model = self.model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+
+    def estimate_batch(self, images: Sequence[NDArray[np.uint8]]) -> list[NDArray[np.float32]]:
+        """RGB H x W x 3 uint8 images (same size, one of 160x120/320x240/640x480) -> depth (m)."""
+        if len(images) == 0:
+            return []
+        shape = images[0].shape
+        for i, im in enumerate(images):
+            if im.dtype != np.uint8 or im.ndim != 3 or im.shape[2] != 3:
+                raise InputImageError(
+                    f"image {i}: expected H x W x 3 uint8 RGB, got {im.shape} {im.dtype}"
+                )
+            if im.shape != shape:
+                raise InputImageError(
+                    f"image {i}: all images of a batch must share a size, got {im.shape} vs {shape}"
+                )
+        h, w = int(shape[0]), int(shape[1])
+        if (w, h) not in SUPPORTED_SIZES:
+            raise InputImageError(
+                f"unsupported resolution {w}x{h}; expected one of "
+                f"{sorted(SUPPORTED_SIZES)} (width x height)"
+            )
+        x = torch.from_numpy(np.stack(images)).to(self.device)
+        x = x.permute(0, 3, 1, 2).float().div_(255.0)
+        run_w, run_h = (w, h) if self.native else self.train_size
+        with torch.inference_mode():
+            if (run_w, run_h) != (w, h):
+                x = F.interpolate(x, size=(run_h, run_w), mode="bilinear", align_corners=False,
+                                  antialias=True)
+            if self.device.type == "cpu":
+                x = x.contiguous(memory_format=torch.channels_last)
+            d = self.model(x)
+            if (run_w, run_h) != (w, h):
+                d = F.interpolate(d, size=(h, w), mode="bilinear", align_corners=False)
+        out = d[:, 0].float().cpu().numpy()
+        return [np.ascontiguousarray(o, dtype=np.float32) for o in out]
+
+    def estimate(
+        self,
+        rgb: dict[int, NDArray[np.uint8]],
+        depth: dict[int, NDArray[np.float32]] | None = None,
+    ) -> dict[int, NDArray[np.float32]]:
+        """The stack's MonoDepthEstimator shape: camera id -> depth; ``depth`` is ignored."""
+        ids = sorted(rgb)
+        return dict(zip(ids, self.estimate_batch([rgb[i] for i in ids]), strict=True))
