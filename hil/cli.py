@@ -1,0 +1,136 @@
+"""``hil``: the harness' command line.
+
+Exit codes: 0 success / all checks passed, 1 the flight or suite failed its criteria,
+2 bad input (unknown scenario, invalid file, bad arguments), 3 the harness itself failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from hil import __version__
+from hil.errors import HilError, ScenarioError
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_BAD_INPUT = 2
+EXIT_HARNESS = 3
+
+
+def _default_out(kind: str, name: str, seed: int | None) -> Path:
+    suffix = "" if seed is None else f"-seed{seed}"
+    return Path("runs") / kind / f"{name}{suffix}"
+
+
+def _cmd_fly(args: argparse.Namespace) -> int:
+    from hil.flight_job import run_flight_job
+
+    return run_flight_job(
+        scenario=args.scenario,
+        seed=args.seed,
+        out=args.out,
+        stack_command=args.stack_command,
+        mono=args.mono,
+        realtime=args.realtime,
+        speed=args.speed,
+        duration_s=args.duration,
+        images=not args.no_images,
+        quiet=args.quiet,
+    )
+
+
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    from hil.scenario import list_scenarios, load_scenario
+
+    for name in list_scenarios():
+        sc = load_scenario(name)
+        print(f"{name:24s} {sc.description}")
+    return EXIT_OK
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    from hil.scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    print(json.dumps(sc.model_dump(), indent=2))
+    return EXIT_OK
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from hil.replay import run_replay
+
+    return run_replay(Path(args.bag), out=args.out, stack_command=args.stack_command, mono=args.mono)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="hil", description="Deterministic HIL harness for wide-stereo obstacle avoidance")
+    p.add_argument("--version", action="version", version=f"hil {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    fly = sub.add_parser("fly", help="fly one scenario closed loop (default: the paper's 25x25 m forest)")
+    fly.add_argument("scenario", nargs="?", default=None, help="scenario name in fixtures/scenarios or a YAML path")
+    fly.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    fly.add_argument("--out", type=Path, default=None, help="report folder (default runs/fly/<scenario>-seed<N>)")
+    fly.add_argument("--stack-command", default=None, help="command line of the stack (default: python -m avoidance)")
+    fly.add_argument("--mono", choices=["oracle", "cnn"], default=None, help="mono depth source of the stack")
+    fly.add_argument("--realtime", action="store_true", help="pace to the wall clock instead of lockstep")
+    fly.add_argument("--speed", type=float, default=1.0, help="speed factor in realtime mode")
+    fly.add_argument("--duration", type=float, default=None, help="override the scenario's duration (s)")
+    fly.add_argument("--no-images", action="store_true", help="do not record camera images in the bag")
+    fly.add_argument("--quiet", action="store_true")
+    fly.set_defaults(func=_cmd_fly)
+
+    sc = sub.add_parser("scenarios", help="list the shipped scenarios")
+    sc.set_defaults(func=_cmd_scenarios)
+
+    chk = sub.add_parser("check-scenario", help="validate a scenario file and print it resolved")
+    chk.add_argument("scenario")
+    chk.set_defaults(func=_cmd_check)
+
+    rp = sub.add_parser("replay", help="feed a recorded bag's cameras to the stack open loop and compare commands")
+    rp.add_argument("bag", help="a flight's bag folder (runs/fly/.../bag)")
+    rp.add_argument("--out", type=Path, default=None)
+    rp.add_argument("--stack-command", default=None)
+    rp.add_argument("--mono", choices=["oracle", "cnn"], default=None)
+    rp.set_defaults(func=_cmd_replay)
+
+    try:
+        from hil.autopilot import serve
+    except ImportError:  # pragma: no cover - the autopilot is part of the distribution
+        serve = None  # type: ignore[assignment]
+    if serve is not None:
+        sv = sub.add_parser("serve", help="simulation + autopilot alone, paced to the wall clock, for MAVLink tools")
+        serve.add_arguments(sv)
+        sv.set_defaults(func=serve.run)
+
+    for mod_name in ("hil.campaign.cli", "hil.acceptance.cli"):
+        try:
+            mod = __import__(mod_name, fromlist=["register"])
+        except ImportError:
+            continue
+        mod.register(sub)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ScenarioError as exc:
+        print(f"hil: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except HilError as exc:
+        print(f"hil: {exc}", file=sys.stderr)
+        return EXIT_HARNESS
+    except KeyboardInterrupt:
+        print("hil: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,68 @@
+"""``hil fly``: load a scenario, fly it, judge it, write the report, print the summary."""
+
+from __future__ import annotations
+
+import json
+import shlex
+from pathlib import Path
+
+from hil.checks import judge
+from hil.runner import FlightOptions, fly
+from hil.scenario import DEFAULT_SCENARIO, load_scenario
+
+
+def run_flight_job(
+    *,
+    scenario: str | None,
+    seed: int | None,
+    out: Path | None,
+    stack_command: str | None = None,
+    mono: str | None = None,
+    realtime: bool = False,
+    speed: float = 1.0,
+    duration_s: float | None = None,
+    images: bool = True,
+    quiet: bool = False,
+) -> int:
+    sc = load_scenario(scenario or DEFAULT_SCENARIO)
+    eff_seed = sc.seed if seed is None else seed
+    out_dir = out or Path("runs") / "fly" / f"{sc.name}-seed{eff_seed}"
+    opts = FlightOptions(
+        out_dir=out_dir,
+        seed=seed,
+        stack_command=shlex.split(stack_command) if stack_command else None,
+        mono=mono,
+        realtime=realtime,
+        speed=speed,
+        duration_s=duration_s,
+        record_images=images,
+    )
+    if quiet:
+        result = fly(sc, opts)
+    else:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        with Progress(
+            TextColumn(f"flying {sc.name} (seed {eff_seed})"), BarColumn(), TimeElapsedColumn(), transient=True
+        ) as bar:
+            task = bar.add_task("fly", total=1.0)
+            opts.progress = lambda frac: bar.update(task, completed=frac)
+            result = fly(sc, opts)
+    failures = judge(sc, result.record, result.summary)
+    result.summary["passed"] = not failures
+    result.summary["failures"] = failures
+    (out_dir / "summary.json").write_text(json.dumps(result.summary, indent=2, default=str))
+    if result.record is not None:
+        from hil.report import format_summary, write_report
+
+        write_report(result.record, result.world, out_dir)
+        (out_dir / "summary.json").write_text(json.dumps(result.summary, indent=2, default=str))
+        if not quiet:
+            print(format_summary(result.summary))
+    elif not quiet:
+        print(json.dumps(result.summary, indent=2, default=str))
+    if not quiet:
+        verdict = "PASS" if not failures else "FAIL: " + "; ".join(failures)
+        print(f"{verdict}\nreport: {out_dir}/index.html")
+    return 0 if not failures else 1
+

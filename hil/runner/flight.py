@@ -1,0 +1,488 @@
+"""One closed-loop flight: simulation + autopilot here, the avoidance stack as a subprocess.
+
+Lockstep (docs/interfaces.md, DESIGN.md): frame k is captured at ``t_k``; sim time never passes
+``t_k + latency`` until the stack has acked frame k (and, when it says *answered*, its setpoint
+has arrived). Messages from the stack are applied only at those gates, at the gate's sim time,
+so the trajectory is a function of the seed alone. Frame k+1 is rendered *before* the runner
+waits for the ack of frame k, so rendering overlaps the stack's work.
+
+The only wall-clock limits of the whole product live here: the stack's start-up and a
+per-frame watchdog that catches a hung stack.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import shlex
+import socket
+import sys
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hil.errors import FrameTransportError, HilError, LockstepTimeout
+from hil.faults import UNIT_AVOIDANCE, CameraFaultInjector
+from hil.frames_server import CAM_LEFT, CAM_RIGHT, ENC_DEPTH32F, ENC_RGB8, FrameServer, Image
+from hil.process import ManagedProcess
+from hil.scenario import Scenario
+from vehicle import frames
+
+RECORD_RATE_HZ = 50.0
+END_AFTER_LANDED_S = 1.0
+AFTER_STACK_EXIT_S = 30.0
+
+
+@dataclass
+class FlightOptions:
+    out_dir: Path
+    seed: int | None = None
+    stack_command: list[str] | None = None
+    mono: str | None = None
+    realtime: bool = False
+    speed: float = 1.0
+    frame_timeout_s: float = 30.0
+    startup_timeout_s: float = 90.0
+    record_images: bool | None = None
+    record_bag: bool = True
+    duration_s: float | None = None
+    progress: Callable[[float], None] | None = None
+    extra_stack_args: list[str] = field(default_factory=list)
+
+
+@dataclass
+class FlightResult:
+    summary: dict[str, Any]
+    out_dir: Path
+    passed: bool
+    failures: list[str]
+    record: Any = None
+    world: Any = None
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def default_stack_command() -> list[str]:
+    return [sys.executable, "-m", "avoidance"]
+
+
+class _TrajectoryDigest:
+    """sha256 over the true state at every recorded sample: equal digests = identical flights."""
+
+    def __init__(self) -> None:
+        self._h = hashlib.sha256()
+
+    def add(self, t_ns: int, pos: np.ndarray, vel: np.ndarray, quat: np.ndarray) -> None:
+        self._h.update(np.int64(t_ns).tobytes())
+        self._h.update(np.concatenate([pos, vel, quat]).astype(np.float64).tobytes())
+
+    def hexdigest(self) -> str:
+        return self._h.hexdigest()
+
+
+class Flight:
+    """Owns every resource of one flight; ``run()`` always releases them."""
+
+    def __init__(self, scenario: Scenario, options: FlightOptions) -> None:
+        self.sc = scenario
+        self.opt = options
+        self.seed = scenario.seed if options.seed is None else options.seed
+        self.out = options.out_dir
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.events: list[tuple[int, str, str]] = []
+        self.stack_values: dict[str, list[tuple[int, float]]] = {}
+        self.commands = 0
+        self.frames_sent = 0
+        self.frames_skipped = 0
+        self.frames_dropped = 0
+        self.answered = 0
+        self.collisions: list[tuple[int, list[float], str]] = []
+        self.goal_time_ns: int | None = None
+        self.stack_exit_code: int | None = None
+        self.digest = _TrajectoryDigest()
+        self._recorder: Any = None
+        self._pending_setpoint_ms: set[int] = set()
+
+    # ---------------------------------------------------------------- set-up
+    def _build(self) -> None:
+        from hil.autopilot import Autopilot, AutopilotConfig, LinkConfig
+        from vehicle.sim import SimConfig, Simulation
+        from vehicle.worlds import WorldSpec, generate_world
+
+        spec = WorldSpec.model_validate(self.sc.world)
+        self.world = generate_world(spec, seed=self.seed)
+        self.sim_config = SimConfig.from_preset(
+            vehicle=self.sc.vehicle_preset,
+            rig=self.sc.rig.preset,
+            width=self.sc.rig.width,
+            height=self.sc.rig.height,
+        )
+        self.sim = Simulation(self.sim_config, self.world, seed=self.seed)
+        self.stack_port = _free_udp_port()
+        links = [LinkConfig(name="offboard", remote_port=self.stack_port, local_port=0)]
+        self.ap = Autopilot(
+            self.sim,
+            AutopilotConfig(links=links, tlog_path=self.out / "flight.tlog"),
+            seed=self.seed,
+        )
+        self.faults = CameraFaultInjector(self.sc.faults, self.seed, on_event=self._event)
+        for unit in (200, 201, 202, UNIT_AVOIDANCE):
+            self.ap.register_failure_unit(unit, self._on_inject_failure)
+        self.calibration_path = self.out / "rig.yaml"
+        self.sim.rig.calibration.to_yaml(self.calibration_path)
+        self.server = FrameServer()
+        start = np.asarray(self.world.start, dtype=float)
+        goal = np.asarray(self.world.goal, dtype=float)
+        self.start_enu = start
+        self.goal_enu = goal
+        goal_ned = frames.enu_to_ned(goal - start)
+        argv = list(self.opt.stack_command or self.sc.stack.command or default_stack_command())
+        argv += [
+            "--mavlink",
+            f"udpin:127.0.0.1:{self.stack_port}",
+            "--camera",
+            self.server.url,
+            "--calibration",
+            str(self.calibration_path),
+            "--goal",
+            f"{goal_ned[0]:.3f},{goal_ned[1]:.3f}",
+            "--mono",
+            self.opt.mono or self.sc.stack.mono,
+            "--seed",
+            str(self.seed),
+            "--altitude",
+            f"{self.sc.flight_altitude_m:.3f}",
+        ]
+        if self.sc.stack.config:
+            argv += ["--config", self.sc.stack.config]
+        if self.sc.stack.kind == "straight":
+            argv += ["--baseline", "straight"]
+        argv += list(self.sc.stack.extra_args) + list(self.opt.extra_stack_args)
+        self.stack_argv = argv
+        self.stack = ManagedProcess(argv, self.out / "stack.log", name="stack")
+        if self.opt.record_bag:
+            from hil.record import FlightRecorder
+
+            images = self.sc.record_images if self.opt.record_images is None else self.opt.record_images
+            self._recorder = FlightRecorder(self.out / "bag", images=images, depth=self.sc.record_depth)
+
+    # ---------------------------------------------------------------- events
+    def _event(self, t_ns: int, kind: str, text: str) -> None:
+        self.events.append((t_ns, kind, text))
+        if self._recorder is not None:
+            self._recorder.add_event(t_ns, kind, text)
+
+    def _on_inject_failure(self, unit: int, failure_type: int, param3: float) -> bool:
+        t = self.sim.time_ns
+        if unit == UNIT_AVOIDANCE:
+            if failure_type == 1:
+                self._event(t, "fault", "stack killed (MAV_CMD_INJECT_FAILURE)")
+                self.stack.kill_now()
+                return True
+            if failure_type == 2:
+                self._event(t, "fault", "stack hung (MAV_CMD_INJECT_FAILURE)")
+                self.stack.pause()
+                return True
+            return False
+        return self.faults.inject(t, unit, failure_type, param3)
+
+    # ---------------------------------------------------------------- stack I/O
+    def _handle_stack_messages(self, msgs: list[Any]) -> None:
+        t = self.sim.time_ns
+        for m in msgs:
+            mtype = m.get_type()
+            if mtype == "SET_POSITION_TARGET_LOCAL_NED":
+                self.commands += 1
+                self._pending_setpoint_ms.discard(int(m.time_boot_ms))
+                if self._recorder is not None:
+                    self._recorder.add_command(
+                        t,
+                        int(m.time_boot_ms) * 1_000_000,
+                        vx=float(m.vx),
+                        vy=float(m.vy),
+                        vz=float(m.vz),
+                        yaw_rad=float(m.yaw),
+                        yaw_rate_radps=float(m.yaw_rate),
+                        type_mask=int(m.type_mask),
+                        frame=int(m.coordinate_frame),
+                    )
+            elif mtype == "NAMED_VALUE_FLOAT":
+                name = m.name.decode() if isinstance(m.name, bytes) else str(m.name)
+                name = name.rstrip("\x00")
+                tv = int(m.time_boot_ms) * 1_000_000
+                self.stack_values.setdefault(name, []).append((tv, float(m.value)))
+                if self._recorder is not None:
+                    self._recorder.add_stack_value(tv, name, float(m.value))
+            elif mtype == "STATUSTEXT":
+                text = m.text.decode() if isinstance(m.text, bytes) else str(m.text)
+                self._event(t, "stack_statustext", text.rstrip("\x00"))
+
+    def _service_stack(self) -> None:
+        self._handle_stack_messages(self.ap.service_links(["offboard"]))
+
+    def _render_frame_set(self, seq: int) -> list[Image]:
+        frame = self.sim.rig.render(self.sim)
+        want_depth = (self.opt.mono or self.sc.stack.mono) == "oracle"
+        imgs = [Image(CAM_LEFT, ENC_RGB8, frame.left.rgb), Image(CAM_RIGHT, ENC_RGB8, frame.right.rgb)]
+        if want_depth:
+            imgs += [
+                Image(CAM_LEFT, ENC_DEPTH32F, frame.left.depth),
+                Image(CAM_RIGHT, ENC_DEPTH32F, frame.right.depth),
+            ]
+        delivered = self.faults.apply(self.sim.time_ns, imgs)
+        if self._recorder is not None:
+            got = {(i.camera_id, i.encoding): i.data for i in delivered}
+            self._recorder.add_images(
+                self.sim.time_ns,
+                seq,
+                left_rgb=got.get((CAM_LEFT, ENC_RGB8)),
+                right_rgb=got.get((CAM_RIGHT, ENC_RGB8)),
+                left_depth=frame.left.depth if self.sc.record_depth else None,
+                right_depth=frame.right.depth if self.sc.record_depth else None,
+            )
+        return delivered
+
+    # ---------------------------------------------------------------- main loop
+    def run(self) -> FlightResult:
+        wall0 = time.monotonic()
+        error: str | None = None
+        try:
+            self._build()
+            self.stack.start()
+            self.server.wait_for_client(self.opt.startup_timeout_s, alive=self.stack.alive)
+            self._event(self.sim.time_ns, "stack_ready", "stack connected to the frame server")
+            self._loop()
+        except HilError as exc:
+            error = str(exc)
+            t = self.sim.time_ns if hasattr(self, "sim") else 0
+            self.events.append((t, "error", error))
+        finally:
+            wall = time.monotonic() - wall0
+            self._teardown()
+        return self._finish(wall, error)
+
+    def _loop(self) -> None:
+        sim, ap, sc = self.sim, self.ap, self.sc
+        duration_ns = round((self.opt.duration_s or sc.duration_s) * 1e9)
+        period = sc.frame_period_ns
+        latency = sc.latency_ns
+        dt = sim.physics_dt_ns
+        rec_every = max(1, round(1e9 / RECORD_RATE_HZ / dt))
+        next_capture = period
+        seq = 0
+        ready: deque[tuple[int, int, list[Image]]] = deque()
+        outstanding: deque[tuple[int, int, int]] = deque()  # (seq, capture_ns, gate_ns)
+        landed_since: int | None = None
+        stack_gone_at: int | None = None
+        was_armed = False
+        tick = 0
+        wall0 = time.monotonic()
+        lockstep = sc.mode == "lockstep" and not self.opt.realtime
+        while sim.time_ns < duration_ns:
+            t = sim.time_ns
+            # process faults on the stack itself
+            for pf in self.faults.due_process_faults(t):
+                if pf.kind == "kill_stack":
+                    self._event(t, "fault", "stack killed (scenario)")
+                    self.stack.kill_now()
+                elif pf.kind == "hang_stack":
+                    self._event(t, "fault", "stack hung (scenario)")
+                    self.stack.pause()
+            stack_up = self.stack.alive() and self.server.connected
+            if not stack_up and stack_gone_at is None:
+                stack_gone_at = t
+                self.stack_exit_code = self.stack.returncode
+                self._event(t, "stack_exit", f"stack is gone (exit code {self.stack_exit_code})")
+                outstanding.clear()
+                ready.clear()
+            # capture
+            if t >= next_capture:
+                if stack_up:
+                    if ready:
+                        self.frames_dropped += len(ready)
+                        ready.clear()
+                    ready.append((seq, t, self._render_frame_set(seq)))
+                    seq += 1
+                next_capture += period
+            if lockstep:
+                while stack_up and outstanding and outstanding[0][2] <= t:
+                    stack_up = self._gate(outstanding.popleft())
+                if stack_up and ready and not outstanding:
+                    s, cap, imgs = ready.popleft()
+                    stack_up = self._send(s, cap, imgs)
+                    if stack_up:
+                        outstanding.append((s, cap, cap + latency))
+            else:
+                self._service_stack()
+                if stack_up and ready:
+                    s, cap, imgs = ready.popleft()
+                    self._send(s, cap, imgs)
+                    while True:
+                        try:
+                            ack = self.server.poll_ack()
+                        except FrameTransportError:
+                            break
+                        if ack is None:
+                            break
+                        self._count_ack(ack.answered)
+                target = wall0 + t / 1e9 / self.opt.speed
+                delay = target - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            ap.step()
+            tick += 1
+            # ground truth: collisions, goal, record
+            for c in sim.collisions():
+                self.collisions.append((sim.time_ns, [float(x) for x in c.position_enu], str(c.other)))
+                self._event(sim.time_ns, "collision", f"hit {c.other}")
+                if self._recorder is not None:
+                    self._recorder.add_collision(sim.time_ns, c.position_enu, str(c.other))
+            if tick % rec_every == 0:
+                self._record_state()
+            if self.collisions and sc.stop_on_collision:
+                break
+            if ap.armed:
+                was_armed = True
+            if was_armed and not ap.armed and ap.landed:
+                landed_since = landed_since if landed_since is not None else sim.time_ns
+                if sim.time_ns - landed_since > END_AFTER_LANDED_S * 1e9:
+                    break
+            if stack_gone_at is not None and sim.time_ns - stack_gone_at > AFTER_STACK_EXIT_S * 1e9:
+                break
+            if self.opt.progress is not None and tick % 240 == 0:
+                self.opt.progress(sim.time_ns / duration_ns)
+        self.sim_end_ns = sim.time_ns
+
+    def _send(self, seq: int, capture_ns: int, imgs: list[Image]) -> bool:
+        try:
+            self.server.send_frame_set(seq, capture_ns, imgs)
+        except FrameTransportError as exc:
+            self._event(self.sim.time_ns, "stack_lost", str(exc))
+            return False
+        self.frames_sent += 1
+        return True
+
+    def _count_ack(self, answered: bool) -> None:
+        if answered:
+            self.answered += 1
+        else:
+            self.frames_skipped += 1
+
+    def _gate(self, item: tuple[int, int, int]) -> bool:
+        """Wait for the ack of one frame at its gate; False when the stack is gone or hung."""
+        seq, capture_ns, _gate = item
+        try:
+            ack = self.server.wait_ack(self.opt.frame_timeout_s, service=self._service_stack, alive=self.stack.alive)
+        except LockstepTimeout as exc:
+            self._event(self.sim.time_ns, "stack_hung", f"frame {seq}: {exc}; stopping the stack")
+            self.stack.stop(timeout_s=2.0)
+            return False
+        except FrameTransportError as exc:
+            self._event(self.sim.time_ns, "stack_lost", f"frame {seq}: {exc}")
+            return False
+        if ack.seq != seq:
+            self._event(self.sim.time_ns, "protocol", f"ack for frame {ack.seq} while waiting for {seq}")
+        self._count_ack(ack.answered)
+        if ack.answered:
+            ms = capture_ns // 1_000_000
+            self._pending_setpoint_ms.add(ms)
+            deadline = time.monotonic() + 2.0
+            while ms in self._pending_setpoint_ms and time.monotonic() < deadline:
+                self._service_stack()
+                if ms in self._pending_setpoint_ms:
+                    time.sleep(0.0002)
+            if ms in self._pending_setpoint_ms:
+                self._pending_setpoint_ms.discard(ms)
+                self._event(self.sim.time_ns, "protocol", f"frame {seq} acked as answered but no setpoint arrived")
+        self._service_stack()
+        return True
+
+    def _record_state(self) -> None:
+        st = self.sim.true_state()
+        pos = np.asarray(st.position_enu_m, dtype=float)
+        vel = np.asarray(st.velocity_enu_mps, dtype=float)
+        quat = np.asarray(st.quat_xyzw, dtype=float)
+        self.digest.add(self.sim.time_ns, pos, vel, quat)
+        horiz = float(np.linalg.norm((pos - self.goal_enu)[:2]))
+        if self.goal_time_ns is None and horiz <= self.sc.goal_radius_m:
+            self.goal_time_ns = self.sim.time_ns
+            self._event(self.sim.time_ns, "goal", f"within {self.sc.goal_radius_m} m of the goal")
+        if self._recorder is not None:
+            est = self.ap.estimate
+            self._recorder.add_state(
+                self.sim.time_ns,
+                truth_position_enu=pos,
+                truth_velocity_enu=vel,
+                truth_quat_xyzw=quat,
+                est_position_ned=np.asarray(est.position_ned, dtype=float),
+                est_velocity_ned=np.asarray(est.velocity_ned, dtype=float),
+                est_yaw_ned_rad=float(est.yaw),
+                min_clearance_m=float(self.sim.min_clearance_m()),
+            )
+
+    # ---------------------------------------------------------------- teardown
+    def _teardown(self) -> None:
+        if hasattr(self, "server"):
+            self.server.send_end()
+        if hasattr(self, "stack"):
+            code = self.stack.wait(2.0) if self.stack.alive() else self.stack.returncode
+            if code is None:
+                code = self.stack.stop(timeout_s=3.0)
+            if self.stack_exit_code is None:
+                self.stack_exit_code = code
+        if hasattr(self, "server"):
+            self.server.close()
+        if hasattr(self, "ap"):
+            for ev_t, text in getattr(self.ap, "events", []):
+                self.events.append((ev_t, "autopilot", text))
+            self.ap.close()
+
+    def _finish(self, wall_s: float, error: str | None) -> FlightResult:
+        sim_s = getattr(self, "sim_end_ns", 0) / 1e9
+        lat = [v for _t, v in self.stack_values.get("lat_ms", [])]
+        summary: dict[str, Any] = {
+            "scenario": self.sc.name,
+            "seed": self.seed,
+            "stack_command": shlex.join(getattr(self, "stack_argv", [])),
+            "success": bool(self.goal_time_ns is not None and not self.collisions and error is None),
+            "collision": bool(self.collisions),
+            "collisions": len(self.collisions),
+            "goal_reached": self.goal_time_ns is not None,
+            "time_to_goal_s": None if self.goal_time_ns is None else self.goal_time_ns / 1e9,
+            "sim_time_s": sim_s,
+            "wall_time_s": wall_s,
+            "real_time_factor": sim_s / wall_s if wall_s > 0 else math.nan,
+            "frames_sent": self.frames_sent,
+            "frames_answered": self.answered,
+            "frames_skipped": self.frames_skipped,
+            "frames_dropped": self.frames_dropped,
+            "setpoints": self.commands,
+            "stack_latency_p50_ms": float(np.percentile(lat, 50)) if lat else None,
+            "stack_latency_p95_ms": float(np.percentile(lat, 95)) if lat else None,
+            "stack_exit_code": self.stack_exit_code,
+            "trajectory_digest": self.digest.hexdigest(),
+            "start_enu": [float(x) for x in getattr(self, "start_enu", [])],
+            "goal_enu": [float(x) for x in getattr(self, "goal_enu", [])],
+            "goal_radius_m": self.sc.goal_radius_m,
+            "error": error,
+        }
+        record = None
+        if self._recorder is not None:
+            record = self._recorder.close(summary)
+        return FlightResult(
+            summary=summary, out_dir=self.out, passed=False, failures=[], record=record, world=getattr(self, "world", None)
+        )
+
+
+def fly(scenario: Scenario, options: FlightOptions) -> FlightResult:
+    """Fly one scenario; never raises for a failed flight (the summary says what happened)."""
+    return Flight(scenario, options).run()
