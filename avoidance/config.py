@@ -1,0 +1,168 @@
+"""Typed configuration of the stack (YAML -> pydantic, unknown keys rejected).
+
+Defaults are in ``fixtures/avoidance/default.yaml``; every block below documents its keys
+with units. The paper (Cho et al.) gives no numbers for d_c, G_a, G_c, V_max, the update
+threshold n or the filter time constant: the defaults here are our choices, tuned on the
+simulated rig (see docs/stack.md).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from avoidance.errors import ConfigError
+
+DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "fixtures" / "avoidance" / "default.yaml"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class OracleConfig(_Strict):
+    """The depth oracle: ground truth distorted by d_hat = (d - offset) / scale + noise."""
+
+    scale: float = Field(default=1.7, gt=0.0, description="unknown scale s the refinement must recover")
+    offset_m: float = Field(default=0.6, description="unknown offset t (metres)")
+    noise_rel: float = Field(default=0.02, ge=0.0, le=1.0, description="multiplicative noise std")
+    outlier_fraction: float = Field(default=0.0, ge=0.0, le=1.0, description="pixels replaced by junk")
+
+
+class MonoConfig(_Strict):
+    estimator: Literal["oracle", "cnn"] = "oracle"
+    weights: Path | None = Field(default=None, description="CNN weights (None: the package default)")
+    oracle: OracleConfig = OracleConfig()
+
+
+class StereoConfig(_Strict):
+    """StereoSGBM on the rectified overlap strip."""
+
+    num_disparities: int = Field(default=64, ge=16, multiple_of=16)
+    block_size: int = Field(default=5, ge=1, le=11)
+    uniqueness_ratio: int = Field(default=10, ge=0, le=100)
+    speckle_window: int = Field(default=50, ge=0)
+    speckle_range: int = Field(default=2, ge=0)
+    mode: Literal["sgbm", "hh", "3way", "hh4"] = "3way"
+    min_disparity_px: float = Field(default=1.0, gt=0.0, description="smaller disparities are invalid")
+    overlap_margin_deg: float = Field(default=2.0, ge=0.0, description="strip extends past the overlap")
+    rect_scale: float = Field(
+        default=2.0, gt=0.0, le=4.0, description="rectified focal / camera focal (fights SGBM pixel locking)"
+    )
+    rect_vscale: float = Field(default=0.5, gt=0.0, le=4.0, description="vertical focal of the strip / camera's")
+
+    @model_validator(mode="after")
+    def _odd_block(self) -> StereoConfig:
+        if self.block_size % 2 == 0:
+            raise ValueError("block_size must be odd")
+        return self
+
+
+class SuperpixelConfig(_Strict):
+    backend: Literal["opencv_slico", "skimage"] = "opencv_slico"
+    region_size_px: int = Field(default=16, ge=4, description="SLICO region size at 320x240 (scaled)")
+    iterations: int = Field(default=4, ge=1, le=20)
+    compactness: float = Field(default=10.0, gt=0.0, description="skimage compactness / SLIC ruler")
+
+
+class RefineConfig(_Strict):
+    """Eq. (3) and the update rule."""
+
+    min_points: int = Field(default=8, ge=2, description="update threshold n (reliable superpixels)")
+    time_constant_s: float = Field(default=0.3, ge=0.0, description="first-order filter on s, t")
+    min_coverage: float = Field(default=0.4, gt=0.0, le=1.0, description="valid stereo pixel fraction")
+    max_rel_spread: float = Field(default=0.1, gt=0.0, description="(p90-p10)/median of stereo depth")
+    outlier_rel: float = Field(default=0.5, gt=0.0, description="mono/stereo disagreement rejection")
+    max_depth_m: float = Field(default=30.0, gt=0.0, description="stereo points beyond are not used")
+    scale_bounds: tuple[float, float] = (1e-3, 1e3)
+    offset_bounds_m: tuple[float, float] = (-100.0, 100.0)
+    initial_scale: float = 1.0
+    initial_offset_m: float = 0.0
+
+
+class AvoidConfig(_Strict):
+    """Eqs. (4)-(6) and Algorithm 1."""
+
+    d_c_m: float = Field(default=3.0, gt=0.0, description="critical depth of eq. (5)")
+    g_a: float = Field(default=1.5, gt=0.0, description="steering shaping gain of eq. (6)")
+    g_c: float = Field(default=1.0, ge=0.0, description="collision gain of Algorithm 1")
+    v_max_mps: float = Field(default=2.0, gt=0.0)
+    max_steer_deg: float = Field(default=60.0, gt=0.0, le=180.0, description="|delta| = 1 means this")
+    vz_max_mps: float = Field(default=0.8, ge=0.0, description="vertical speed at |delta_v| = 1")
+    altitude_m: float = Field(default=2.5, gt=0.0, description="flight and take-off altitude above home")
+    altitude_gain: float = Field(default=0.8, ge=0.0, description="1/s, altitude hold")
+    goal_threshold_m: float = Field(default=1.0, gt=0.0)
+    p_coll_keep: float = Field(default=0.7, ge=0.0, lt=1.0, description="Algorithm 1's 0.7")
+    heading_keep: float = Field(default=0.7, ge=0.0, lt=1.0, description="Algorithm 1's 0.7")
+    w_time_decay_per_s: float = Field(default=0.05, ge=0.0, description="Algorithm 1's 0.05")
+    small_angle_deg: float = Field(default=10.0, gt=0.0, description="get-weight: below -> w = 0.5")
+    full_weight_deg: float = Field(default=20.0, gt=0.0, description="get-weight: w = |delta|/this")
+    max_depth_m: float = Field(default=50.0, gt=0.0, description="invalid depth counts as this")
+
+
+class HealthConfig(_Strict):
+    """Degraded operation (issue 4 item 7)."""
+
+    dropout_timeout_s: float = Field(default=0.5, gt=0.0, description="both cameras bad longer -> critical")
+    sync_tolerance_ms: float = Field(default=5.0, ge=0.0)
+    garbage_min_std: float = Field(default=2.0, ge=0.0, description="grey std below: constant frame")
+    garbage_min_autocorr: float = Field(default=0.3, description="neighbour correlation below: noise")
+
+
+class MavlinkConfig(_Strict):
+    source_system: int = Field(default=1, ge=1, le=255)
+    source_component: int = Field(default=196, ge=1, le=255)
+    heartbeat_period_s: float = Field(default=1.0, gt=0.0, description="capture time")
+    autopilot_timeout_s: float = Field(default=30.0, gt=0.0, description="wall")
+    command_ack_timeout_s: float = Field(default=30.0, gt=0.0, description="wall, generous on purpose")
+    camera_startup_timeout_s: float = Field(default=30.0, gt=0.0, description="wall")
+    estimate_timeout_s: float = Field(default=30.0, gt=0.0, description="capture time")
+    takeoff_timeout_s: float = Field(default=30.0, gt=0.0, description="capture time")
+    land_timeout_s: float = Field(default=60.0, gt=0.0, description="capture time")
+    offboard_warmup_s: float = Field(default=0.5, ge=0.0, description="setpoints streamed before OFFBOARD")
+    telemetry_drain_ms: float = Field(default=50.0, ge=0.0, description="wall")
+
+
+class StackConfig(_Strict):
+    calibration: Path | None = Field(default=None, description="rig calibration YAML")
+    mono: MonoConfig = MonoConfig()
+    stereo: StereoConfig = StereoConfig()
+    superpixels: SuperpixelConfig = SuperpixelConfig()
+    refine: RefineConfig = RefineConfig()
+    avoid: AvoidConfig = AvoidConfig()
+    health: HealthConfig = HealthConfig()
+    mavlink: MavlinkConfig = MavlinkConfig()
+
+
+def _describe(err: ValidationError, path: Path | str) -> str:
+    parts = []
+    for e in err.errors():
+        key = ".".join(str(p) for p in e["loc"]) or "<root>"
+        parts.append(f"{path}: key '{key}': {e['msg']}")
+    return "; ".join(parts)
+
+
+def load_config(path: Path | str | None = None) -> StackConfig:
+    """Read a stack config YAML (default: fixtures/avoidance/default.yaml).
+
+    Relative ``calibration`` paths are resolved against the YAML file's folder.
+    """
+    p = Path(path) if path is not None else DEFAULT_CONFIG_PATH
+    try:
+        raw = yaml.safe_load(p.read_text()) or {}
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read config: {exc}") from exc
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{p}: not valid YAML: {exc}") from exc
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{p}: expected a mapping at the top level, got {type(raw).__name__}")
+    try:
+        cfg = StackConfig.model_validate(raw)
+    except ValidationError as exc:
+        raise ConfigError(_describe(exc, p)) from exc
+    if cfg.calibration is not None and not cfg.calibration.is_absolute():
+        cfg = cfg.model_copy(update={"calibration": (p.parent / cfg.calibration).resolve()})
+    return cfg

@@ -1,0 +1,147 @@
+"""Depth refinement (paper §III-B, eqs. 2-3; DESIGN.md gaps 1-2).
+
+Choices where the paper is open, each tested:
+
+* Regression: correct ordinary least squares of stereo depth ``d`` on mono depth ``d_hat``,
+  ``d = s·d_hat + t`` with s the SLOPE and t the INTERCEPT. (The paper's printed s_d is
+  the intercept formula: gap 1.)
+* Skip rule: the update is skipped — s and t are kept *exactly* — when fewer than
+  ``min_points`` reliable points remain, when the denominator ``n·Σx² − (Σx)²`` is
+  degenerate (≤ 1e-9·n·Σx², i.e. all x nearly equal), when any sum is not finite, or when
+  the fit leaves ``scale_bounds`` / ``offset_bounds_m`` (a non-physical fit). Hence the
+  state is always finite and bounded.
+* Reliable points (gap 2): one point per superpixel, from pixels with a stereo value; the
+  superpixel is kept when at least ``min_coverage`` of its pixels have stereo depth and
+  the stereo spread (p90 − p10)/p50 ≤ ``max_rel_spread``. The point is (median mono,
+  median stereo) over those pixels.
+* 50 % rule: a point is an outlier when the mono depth, mapped by a robust preliminary
+  fit of this frame (Theil–Sen), deviates from the stereo depth by more than 50 % of the
+  stereo depth. (Raw mono is only defined up to an affine map, so it has to be mapped
+  before it can be compared; Theil–Sen keeps the gate from being steered by the outliers
+  it is meant to remove.)
+* First-order filter with time constant τ on capture time:
+  ``x ← x + (1 − e^(−Δt/τ))·(x_new − x)``; the first accepted update initialises it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.stats import theilslopes
+
+from avoidance.config import RefineConfig
+from avoidance.superpixels import group_percentiles
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class UpdateResult:
+    scale: float
+    offset_m: float
+    n_points: int
+    n_inliers: int
+    updated: bool
+    reason: str  # "updated" or why the update was skipped
+
+
+def ols_fit(x: F64, y: F64) -> tuple[float, float] | None:
+    """OLS slope and intercept of y on x, None when degenerate or non-finite."""
+    n = float(x.size)
+    if n < 2:
+        return None
+    with np.errstate(all="ignore"):
+        sx, sy = float(np.sum(x)), float(np.sum(y))
+        sxx, sxy = float(np.sum(x * x)), float(np.sum(x * y))
+        denom = n * sxx - sx * sx
+    if not all(math.isfinite(v) for v in (sx, sy, sxx, sxy, denom)):
+        return None
+    if denom <= 1e-9 * n * sxx or denom <= 0.0:
+        return None
+    s = (n * sxy - sx * sy) / denom
+    t = (sy * sxx - sx * sxy) / denom
+    if not (math.isfinite(s) and math.isfinite(t)):
+        return None
+    return s, t
+
+
+class ScaleOffsetFilter:
+    """State (s, t) of eq. (3) with the update-skip rule and the first-order filter."""
+
+    def __init__(self, cfg: RefineConfig) -> None:
+        self.cfg = cfg
+        self.scale = float(cfg.initial_scale)
+        self.offset_m = float(cfg.initial_offset_m)
+        self.initialised = False
+        self._last_ns: int | None = None
+
+    def _skip(self, n: int, n_in: int, reason: str) -> UpdateResult:
+        return UpdateResult(self.scale, self.offset_m, n, n_in, False, reason)
+
+    def update(self, mono: F64, stereo: F64, time_ns: int) -> UpdateResult:
+        x = np.asarray(mono, dtype=np.float64).ravel()
+        y = np.asarray(stereo, dtype=np.float64).ravel()
+        if x.shape != y.shape:
+            raise ValueError(f"mono has {x.size} points, stereo {y.size}")
+        with np.errstate(all="ignore"):
+            ok = np.isfinite(x) & np.isfinite(y) & (x > 0) & (y > 0) & (np.abs(x) < 1e6) & (np.abs(y) < 1e6)
+        x, y = x[ok], y[ok]
+        n = int(x.size)
+        if n < self.cfg.min_points:
+            return self._skip(n, 0, f"n={n} < threshold {self.cfg.min_points}")
+        if float(np.ptp(x)) <= 1e-9 * float(np.max(np.abs(x))):
+            return self._skip(n, 0, "degenerate: mono depths all equal")
+        with np.errstate(all="ignore"):
+            s0, t0, _lo, _hi = theilslopes(y, x)
+        if not (math.isfinite(s0) and math.isfinite(t0)) or s0 <= 0:
+            return self._skip(n, 0, "no robust preliminary fit")
+        inl = np.abs(s0 * x + t0 - y) <= self.cfg.outlier_rel * y
+        xi, yi = x[inl], y[inl]
+        n_in = int(xi.size)
+        if n_in < self.cfg.min_points:
+            return self._skip(n, n_in, f"inliers n={n_in} < threshold {self.cfg.min_points}")
+        fit = ols_fit(xi, yi)
+        if fit is None:
+            return self._skip(n, n_in, "degenerate denominator")
+        s, t = fit
+        (smin, smax), (tmin, tmax) = self.cfg.scale_bounds, self.cfg.offset_bounds_m
+        if not (smin <= s <= smax and tmin <= t <= tmax):
+            return self._skip(n, n_in, f"fit s={s:.3g}, t={t:.3g} outside bounds")
+        if not self.initialised or self._last_ns is None:
+            self.scale, self.offset_m = s, t
+            self.initialised = True
+        else:
+            dt = max(0.0, (time_ns - self._last_ns) * 1e-9)
+            tau = self.cfg.time_constant_s
+            a = 1.0 if tau <= 0.0 else 1.0 - math.exp(-dt / tau)
+            self.scale += a * (s - self.scale)
+            self.offset_m += a * (t - self.offset_m)
+        self._last_ns = time_ns
+        return UpdateResult(self.scale, self.offset_m, n, n_in, True, "updated")
+
+    def apply(self, mono: NDArray[np.floating]) -> NDArray[np.float32]:
+        return (self.scale * np.asarray(mono, dtype=np.float32) + self.offset_m).astype(np.float32)
+
+
+def reliable_points(
+    labels: NDArray[np.int32],
+    n_labels: int,
+    mono: NDArray[np.floating],
+    stereo: NDArray[np.floating],
+    cfg: RefineConfig,
+) -> tuple[F64, F64]:
+    """One (mono, stereo) point per reliable superpixel (see the module docstring)."""
+    valid = np.isfinite(stereo) & (stereo > 0) & (stereo < cfg.max_depth_m) & np.isfinite(mono)
+    total = np.bincount(labels.ravel(), minlength=n_labels)
+    cnt, (p10, p50, p90) = group_percentiles(labels, stereo, valid, n_labels, (0.1, 0.5, 0.9))
+    _c, (m50,) = group_percentiles(labels, mono, valid, n_labels, (0.5,))
+    with np.errstate(all="ignore"):
+        keep = (
+            (cnt >= 3)
+            & (cnt >= cfg.min_coverage * np.maximum(total, 1))
+            & ((p90 - p10) <= cfg.max_rel_spread * p50)
+        )
+    return m50[keep], p50[keep]
