@@ -1,0 +1,117 @@
+"""Depth data sets on disk and as torch datasets.
+
+A data set is one ``.npz`` (uncompressed) with arrays
+
+* ``rgb``    N x H x W x 3 uint8
+* ``depth``  N x H x W float32, z-depth in metres; 0 where invalid (sky / beyond far plane)
+* ``camera`` N int8 (0 left, 1 right), ``pair`` N int32 (index of the capture both share),
+* ``world_seed`` N int64, and the scalar string ``style`` (the world style name).
+
+Generated data lives under ``runs/`` (gitignored); only a tiny test set is committed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch.utils.data import Dataset
+
+from depthtrain.errors import DatasetError
+
+
+@dataclass
+class DepthSet:
+    """In-memory (RGB, depth) pairs of one data set."""
+
+    rgb: NDArray[np.uint8]
+    depth: NDArray[np.float32]
+    camera: NDArray[np.int8]
+    pair: NDArray[np.int32]
+    world_seed: NDArray[np.int64]
+    style: str
+
+    def __post_init__(self) -> None:
+        n = self.rgb.shape[0]
+        if self.rgb.ndim != 4 or self.rgb.shape[3] != 3 or self.rgb.dtype != np.uint8:
+            raise DatasetError(f"rgb must be N x H x W x 3 uint8, got {self.rgb.shape} {self.rgb.dtype}")
+        if self.depth.shape != self.rgb.shape[:3]:
+            raise DatasetError(f"depth shape {self.depth.shape} != rgb shape {self.rgb.shape[:3]}")
+        for name in ("camera", "pair", "world_seed"):
+            if getattr(self, name).shape != (n,):
+                raise DatasetError(f"{name} must have shape ({n},), got {getattr(self, name).shape}")
+
+    def __len__(self) -> int:
+        return int(self.rgb.shape[0])
+
+    def subset(self, idx: NDArray[np.integer]) -> DepthSet:
+        return DepthSet(self.rgb[idx], self.depth[idx], self.camera[idx], self.pair[idx],
+                        self.world_seed[idx], self.style)
+
+    def save(self, path: str | Path) -> None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez_compressed(tmp, rgb=self.rgb, depth=self.depth, camera=self.camera,
+                            pair=self.pair, world_seed=self.world_seed, style=np.array(self.style))
+        tmp.replace(path)
+
+    @staticmethod
+    def load(path: str | Path) -> DepthSet:
+        path = Path(path)
+        if not path.is_file():
+            raise DatasetError(f"data set not found: {path}")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                return DepthSet(z["rgb"], z["depth"].astype(np.float32), z["camera"].astype(np.int8),
+                                z["pair"].astype(np.int32), z["world_seed"].astype(np.int64),
+                                str(z["style"]))
+        except KeyError as exc:
+            raise DatasetError(f"{path}: missing array {exc}") from exc
+        except (OSError, ValueError) as exc:
+            raise DatasetError(f"cannot read data set {path}: {exc}") from exc
+
+
+def concat(sets: list[DepthSet], style: str) -> DepthSet:
+    """Concatenate data sets of the same resolution."""
+    if not sets:
+        raise DatasetError("concat needs at least one data set")
+    return DepthSet(
+        np.concatenate([s.rgb for s in sets]), np.concatenate([s.depth for s in sets]),
+        np.concatenate([s.camera for s in sets]), np.concatenate([s.pair for s in sets]),
+        np.concatenate([s.world_seed for s in sets]), style)
+
+
+class TorchDepthSet(Dataset[tuple[torch.Tensor, torch.Tensor]]):
+    """(rgb 3 x H x W float in [0, 1], depth 1 x H x W) with seeded augmentation.
+
+    Augmentation (training only): horizontal flip (a flipped left image looks like a right
+    one, which the rig has too), and brightness / contrast / saturation jitter. The generator is
+    per item: seed, epoch and index fix it, so a run is reproducible with any worker count.
+    """
+
+    def __init__(self, data: DepthSet, augment: bool, seed: int = 0) -> None:
+        self.data = data
+        self.augment = augment
+        self.seed = seed
+        self.epoch = 0
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
+        rgb = torch.from_numpy(self.data.rgb[i]).permute(2, 0, 1).float() / 255.0
+        depth = torch.from_numpy(self.data.depth[i]).unsqueeze(0)
+        if self.augment:
+            rng = np.random.default_rng([self.seed, self.epoch, i])
+            if rng.random() < 0.5:
+                rgb, depth = rgb.flip(-1), depth.flip(-1)
+            b, c, s = rng.uniform(0.75, 1.25), rng.uniform(0.75, 1.25), rng.uniform(0.7, 1.3)
+            gray = rgb.mean(dim=0, keepdim=True)
+            rgb = gray + (rgb - gray) * s
+            rgb = (rgb - rgb.mean()) * c + rgb.mean()
+            rgb = (rgb * b).clamp(0.0, 1.0)
+        return rgb.contiguous(), depth.contiguous()

@@ -1,0 +1,110 @@
+"""Data generation: (RGB, metric z-depth) pairs through both rig cameras along flight paths.
+
+Data sets (deterministic per seed; world seeds of different splits never overlap):
+
+* ``train``: seen styles (forest, urban), ``train_worlds`` worlds x ``poses_per_world`` poses;
+* ``val``:   seen styles, a few held-out worlds (validation loss during training);
+* ``test_seen``: seen styles, held-out worlds;
+* ``test_unseen_texture`` / ``test_unseen_objects``: the unseen styles (scenes.py).
+
+Each capture gives two images (left id 0, right id 1) sharing a ``pair`` index.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from depthtrain.data import DepthSet, concat
+from depthtrain.scenes import (
+    SEEN_STYLES,
+    STYLES,
+    RigGeometry,
+    build_scene,
+    flight_poses,
+    render_rig,
+)
+
+
+class GenConfig(BaseModel):
+    """Sizes of the generated data sets."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    seed: int = 0
+    width: int = Field(default=160, gt=31)
+    height: int = Field(default=120, gt=31)
+    train_worlds: int = Field(default=60, gt=0)
+    val_worlds: int = Field(default=2, gt=0)
+    test_worlds: int = Field(default=8, gt=0)
+    poses_per_world: int = Field(default=16, gt=0)
+    test_poses_per_world: int = Field(default=8, gt=0)
+
+
+def render_set(
+    styles: Sequence[str], world_seeds: Sequence[int], poses_per_world: int, width: int,
+    height: int, seed: int, name: str, tex_dir: Path | None = None,
+) -> DepthSet:
+    """Worlds ``world_seeds`` cycling through ``styles``, ``poses_per_world`` captures each."""
+    rgbs, depths, cams, pairs, wseeds = [], [], [], [], []
+    pair = 0
+    for k, ws in enumerate(world_seeds):
+        style = styles[k % len(styles)]
+        spec = STYLES[style]
+        rig = RigGeometry(width=width, height=height, hfov_deg=spec.hfov_deg, yaw_deg=spec.yaw_deg)
+        scene = build_scene(style, int(ws), tex_dir)
+        try:
+            rng = np.random.default_rng([seed, int(ws), 7])
+            for pos, yaw, pitch in flight_poses(scene, poses_per_world, rng):
+                for cam, (rgb, depth) in enumerate(render_rig(scene, pos, yaw, pitch, rig)):
+                    rgbs.append(rgb)
+                    depths.append(depth)
+                    cams.append(cam)
+                    pairs.append(pair)
+                    wseeds.append(int(ws))
+                pair += 1
+        finally:
+            scene.close()
+    return DepthSet(np.stack(rgbs), np.stack(depths), np.array(cams, dtype=np.int8),
+                    np.array(pairs, dtype=np.int32), np.array(wseeds, dtype=np.int64), name)
+
+
+def generate_all(
+    cfg: GenConfig, out_dir: str | Path, log: Callable[[str], None] = print, force: bool = False
+) -> dict[str, Path]:
+    """Write every split to ``out_dir/<split>.npz`` (kept if present unless ``force``)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    tex = out / "textures"
+    base = cfg.seed * 100_000
+    splits: dict[str, tuple[Sequence[str], list[int], int]] = {
+        "train": (SEEN_STYLES, list(range(base, base + cfg.train_worlds)), cfg.poses_per_world),
+        "val": (SEEN_STYLES, list(range(base + 10_000, base + 10_000 + cfg.val_worlds)),
+                cfg.test_poses_per_world),
+        "test_seen": (SEEN_STYLES, list(range(base + 20_000, base + 20_000 + cfg.test_worlds)),
+                      cfg.test_poses_per_world),
+        "test_unseen_texture": (("unseen_texture",),
+                                list(range(base + 30_000, base + 30_000 + cfg.test_worlds)),
+                                cfg.test_poses_per_world),
+        "test_unseen_objects": (("unseen_objects",),
+                                list(range(base + 40_000, base + 40_000 + cfg.test_worlds)),
+                                cfg.test_poses_per_world),
+    }
+    paths: dict[str, Path] = {}
+    for name, (styles, seeds, n_poses) in splits.items():
+        path = out / f"{name}_{cfg.width}x{cfg.height}.npz"
+        paths[name] = path
+        if path.exists() and not force:
+            continue
+        t0 = time.perf_counter()
+        ds = render_set(styles, seeds, n_poses, cfg.width, cfg.height, cfg.seed, name, tex)
+        ds.save(path)
+        log(f"{name}: {len(ds)} images in {time.perf_counter() - t0:.1f}s -> {path}")
+    return paths
+
+
+__all__ = ["GenConfig", "concat", "generate_all", "render_set"]

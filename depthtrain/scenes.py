@@ -1,0 +1,263 @@
+"""Procedural PyBullet scenes rendered through a wide stereo rig: (RGB, z-depth) pairs.
+
+Why this module exists: the generator renders through the rig geometry of docs/interfaces.md
+(two cameras at the body origin +- half a baseline, yawed outward, OpenCV optical frame, z-depth
+in metres) with PyBullet's CPU TinyRenderer, the same renderer the vehicle's rig uses. When this
+was written, vehicle/ had no worlds or rig yet, so the scene families are built here; the camera
+model (vertical FOV from the horizontal one, depth-buffer linearisation) follows the same
+conventions, so a network trained here sees the same kind of image as the stack in the harness.
+
+World styles (our analogue of KITTI = seen, vKITTI2 / DDAD / ApolloScape = unseen):
+
+* seen:   ``forest`` (bark-textured cylinders, grass ground, high sun), ``urban`` (textured boxes,
+  asphalt ground), both with hfov 82 deg, rig yaw +-35 deg.
+* unseen: ``unseen_texture`` (the forest/urban obstacle families with new palettes and
+  textures - stripes and checkers -, low warm light), ``unseen_objects`` (new obstacle families:
+  spheres, thin walls, capsules on a sandy ground; hfov 100 deg, rig yaw +-45 deg, dim light).
+
+Everything is deterministic per (style, seed).
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import cv2
+import numpy as np
+import pybullet as pb
+from numpy.typing import NDArray
+
+from depthtrain.errors import TrainConfigError
+
+Style = Literal["forest", "urban", "unseen_texture", "unseen_objects"]
+SEEN_STYLES: tuple[Style, ...] = ("forest", "urban")
+UNSEEN_STYLES: tuple[Style, ...] = ("unseen_texture", "unseen_objects")
+NEAR_M = 0.1
+FAR_M = 40.0
+
+
+@dataclass(frozen=True)
+class RigGeometry:
+    """Wide stereo rig: two pinhole cameras yawed outward (left toward +y, FLU body frame)."""
+
+    width: int = 160
+    height: int = 120
+    hfov_deg: float = 82.0
+    yaw_deg: float = 35.0
+    baseline_m: float = 0.12
+
+    @property
+    def vfov_deg(self) -> float:
+        half = math.atan(math.tan(math.radians(self.hfov_deg) / 2) * self.height / self.width)
+        return math.degrees(2 * half)
+
+
+@dataclass(frozen=True)
+class StyleSpec:
+    obstacles: tuple[str, ...]
+    palette: tuple[tuple[float, float, float], ...]
+    texture: str
+    ground_color: tuple[float, float, float]
+    ground_texture: str
+    light_dir: tuple[float, float, float]
+    light_color: tuple[float, float, float]
+    ambient: float
+    diffuse: float
+    hfov_deg: float = 82.0
+    yaw_deg: float = 35.0
+    density: tuple[int, int] = (25, 45)
+
+
+STYLES: dict[str, StyleSpec] = {
+    "forest": StyleSpec(("cylinder",), ((0.45, 0.30, 0.18), (0.35, 0.25, 0.15), (0.25, 0.40, 0.20)),
+                        "bark", (0.30, 0.50, 0.22), "grass", (0.3, 0.4, 1.0), (1.0, 1.0, 0.95),
+                        0.6, 0.5),
+    "urban": StyleSpec(("box",), ((0.6, 0.6, 0.62), (0.7, 0.55, 0.45), (0.45, 0.48, 0.55)),
+                       "bricks", (0.32, 0.32, 0.34), "asphalt", (-0.4, 0.3, 1.0), (1.0, 1.0, 1.0),
+                       0.6, 0.5),
+    "unseen_texture": StyleSpec(("cylinder", "box"), ((0.2, 0.35, 0.7), (0.75, 0.2, 0.25),
+                                                      (0.85, 0.75, 0.2)),
+                                "stripes", (0.55, 0.45, 0.35), "checker", (1.0, -0.2, 0.35),
+                                (1.0, 0.8, 0.6), 0.45, 0.6),
+    "unseen_objects": StyleSpec(("sphere", "wall", "capsule"), ((0.55, 0.5, 0.4), (0.3, 0.5, 0.5),
+                                                                (0.6, 0.35, 0.5)),
+                                "noise", (0.7, 0.62, 0.45), "sand", (0.2, -0.8, 0.6),
+                                (0.9, 0.9, 1.0), 0.4, 0.5, hfov_deg=100.0, yaw_deg=45.0,
+                                density=(20, 35)),
+}
+
+
+def _texture(kind: str, rng: np.random.Generator, color: tuple[float, float, float],
+             size: int = 128) -> NDArray[np.uint8]:
+    """Procedural RGB texture around ``color``."""
+    base = np.array(color, dtype=np.float32)
+    yy, xx = np.mgrid[0:size, 0:size].astype(np.float32)
+    noise = rng.normal(0, 1, (size // 8, size // 8)).astype(np.float32)
+    low = cv2.resize(noise, (size, size), interpolation=cv2.INTER_CUBIC)
+    fine = rng.normal(0, 1, (size, size)).astype(np.float32)
+    if kind == "bark":
+        pat = 0.25 * np.sin(xx / size * 2 * np.pi * 6 + 2 * low) + 0.08 * fine
+    elif kind == "bricks":
+        row = (yy // 16).astype(int)
+        mortar = ((yy % 16) < 2) | (((xx + 16 * (row % 2)) % 32) < 2)
+        pat = np.where(mortar, 0.5, 0.05 * low + 0.05 * fine)
+    elif kind == "stripes":
+        pat = 0.35 * np.sign(np.sin((xx + yy) / size * 2 * np.pi * 5)) + 0.05 * fine
+    elif kind == "checker":
+        pat = 0.3 * (((xx // 16) + (yy // 16)) % 2 * 2 - 1) + 0.05 * fine
+    elif kind in ("grass", "sand", "asphalt", "noise"):
+        amp = {"grass": 0.3, "sand": 0.12, "asphalt": 0.08, "noise": 0.25}[kind]
+        pat = amp * low + amp * 0.8 * fine
+    else:
+        raise TrainConfigError(f"unknown texture kind {kind!r}")
+    img = base[None, None, :] * (1.0 + pat[..., None])
+    return (np.clip(img, 0, 1) * 255).astype(np.uint8)
+
+
+@dataclass
+class Scene:
+    """One PyBullet world (own DIRECT client) of a style; obstacles as (x, y, radius) discs."""
+
+    style: str
+    seed: int
+    client: int
+    footprint: list[tuple[float, float, float]] = field(default_factory=list)
+
+    def close(self) -> None:
+        if self.client >= 0:
+            pb.disconnect(physicsClientId=self.client)
+            self.client = -1
+
+
+def build_scene(style: str, seed: int, tex_dir: Path | None = None) -> Scene:
+    """Obstacle field of ``style`` in x in [3, 60], y in [-15, 15], ground at z = 0."""
+    if style not in STYLES:
+        raise TrainConfigError(f"unknown world style {style!r}; expected one of {sorted(STYLES)}")
+    spec = STYLES[style]
+    rng = np.random.default_rng([seed, sorted(STYLES).index(style)])
+    cid = pb.connect(pb.DIRECT)
+    scene = Scene(style, seed, cid)
+    tdir = Path(tex_dir or tempfile.mkdtemp(prefix="depthtex_"))
+    tdir.mkdir(parents=True, exist_ok=True)
+
+    def load_tex(kind: str, color: tuple[float, float, float], tag: str) -> int:
+        path = tdir / f"{style}_{seed}_{tag}.png"
+        cv2.imwrite(str(path), cv2.cvtColor(_texture(kind, rng, color), cv2.COLOR_RGB2BGR))
+        return int(pb.loadTexture(str(path), physicsClientId=cid))
+
+    ground = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[80, 40, 0.05],
+                                  rgbaColor=[1, 1, 1, 1], physicsClientId=cid)
+    gid = pb.createMultiBody(0, -1, ground, basePosition=[30, 0, -0.05], physicsClientId=cid)
+    gcol = tuple(float(c) * rng.uniform(0.85, 1.15) for c in spec.ground_color)
+    pb.changeVisualShape(gid, -1, textureUniqueId=load_tex(spec.ground_texture, gcol, "g"),  # type: ignore[arg-type]
+                         physicsClientId=cid)
+    texs = [load_tex(spec.texture, spec.palette[i % len(spec.palette)], f"o{i}") for i in range(4)]
+    n = int(rng.integers(spec.density[0], spec.density[1] + 1))
+    for _ in range(n):
+        kind = spec.obstacles[int(rng.integers(len(spec.obstacles)))]
+        x, y = float(rng.uniform(3, 60)), float(rng.uniform(-15, 15))
+        yaw = float(rng.uniform(-np.pi, np.pi))
+        quat = pb.getQuaternionFromEuler([0, 0, yaw])
+        if kind == "cylinder":
+            r, h = float(rng.uniform(0.15, 0.6)), float(rng.uniform(3, 9))
+            vs = pb.createVisualShape(pb.GEOM_CYLINDER, radius=r, length=h, physicsClientId=cid)
+            pos, foot = [x, y, h / 2], r
+        elif kind == "box":
+            hx, hy, hz = rng.uniform(0.3, 2.5), rng.uniform(0.3, 2.5), rng.uniform(1.0, 6.0)
+            vs = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[hx, hy, hz], physicsClientId=cid)
+            pos, foot = [x, y, float(hz)], float(math.hypot(hx, hy))
+        elif kind == "sphere":
+            r = float(rng.uniform(0.4, 1.8))
+            z = float(rng.choice([r, rng.uniform(1.0, 4.0)]))
+            vs = pb.createVisualShape(pb.GEOM_SPHERE, radius=r, physicsClientId=cid)
+            pos, foot = [x, y, z], r
+        elif kind == "wall":
+            hx, hy, hz = rng.uniform(1.5, 4.0), 0.1, rng.uniform(1.0, 3.0)
+            vs = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[hx, hy, hz], physicsClientId=cid)
+            pos, foot = [x, y, float(hz)], float(hx)
+        else:  # capsule, lying or standing
+            r, h = float(rng.uniform(0.2, 0.5)), float(rng.uniform(1.0, 4.0))
+            vs = pb.createVisualShape(pb.GEOM_CAPSULE, radius=r, length=h, physicsClientId=cid)
+            if rng.random() < 0.5:
+                quat = pb.getQuaternionFromEuler([np.pi / 2, 0, yaw])
+                pos, foot = [x, y, r + float(rng.uniform(0, 2))], h / 2 + r
+            else:
+                pos, foot = [x, y, h / 2 + r], r
+        bid = pb.createMultiBody(0, -1, vs, basePosition=pos, baseOrientation=quat,
+                                 physicsClientId=cid)
+        col = spec.palette[int(rng.integers(len(spec.palette)))]
+        tint = [float(np.clip(c * rng.uniform(0.8, 1.2), 0, 1)) for c in col]
+        pb.changeVisualShape(bid, -1, textureUniqueId=texs[int(rng.integers(len(texs)))],
+                             rgbaColor=[*tint, 1.0], physicsClientId=cid)
+        scene.footprint.append((x, y, foot))
+    return scene
+
+
+def _rot_z(a: float) -> NDArray[np.float64]:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+
+
+def render_rig(
+    scene: Scene,
+    position_enu_m: NDArray[np.float64],
+    yaw_rad: float,
+    pitch_rad: float,
+    rig: RigGeometry,
+) -> list[tuple[NDArray[np.uint8], NDArray[np.float32]]]:
+    """[(rgb, z-depth)] of the left (id 0) and right (id 1) cameras; depth 0 beyond FAR_M."""
+    spec = STYLES[scene.style]
+    out: list[tuple[NDArray[np.uint8], NDArray[np.float32]]] = []
+    proj = pb.computeProjectionMatrixFOV(rig.vfov_deg, rig.width / rig.height, NEAR_M, FAR_M)
+    body = _rot_z(yaw_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    for side in (1.0, -1.0):  # left camera yawed toward +y, right toward -y
+        cam_yaw = side * math.radians(rig.yaw_deg)
+        fwd_b = np.array([math.cos(cam_yaw) * cp, math.sin(cam_yaw) * cp, -sp])
+        eye = position_enu_m + body @ np.array([0.0, side * rig.baseline_m / 2, 0.0])
+        fwd = body @ fwd_b
+        view = pb.computeViewMatrix(eye.tolist(), (eye + fwd).tolist(), [0, 0, 1])
+        _, _, rgba, zbuf, _ = pb.getCameraImage(
+            rig.width, rig.height, view, proj, renderer=pb.ER_TINY_RENDERER,
+            lightDirection=list(spec.light_dir), lightColor=list(spec.light_color),
+            lightAmbientCoeff=spec.ambient, lightDiffuseCoeff=spec.diffuse, shadow=1,
+            physicsClientId=scene.client)
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(rig.height, rig.width, 4)[..., :3]
+        zb = np.asarray(zbuf, dtype=np.float64).reshape(rig.height, rig.width)
+        z = FAR_M * NEAR_M / (FAR_M - (FAR_M - NEAR_M) * zb)
+        depth = np.where(zb < 0.99999, z, 0.0).astype(np.float32)
+        depth[depth >= FAR_M * 0.999] = 0.0
+        out.append((np.ascontiguousarray(rgb), depth))
+    return out
+
+
+def flight_poses(
+    scene: Scene, n: int, rng: np.random.Generator, clearance_m: float = 0.6
+) -> list[tuple[NDArray[np.float64], float, float]]:
+    """Poses along plausible flight paths: a few straight-ish legs through the field at 1-4 m
+    altitude, heading wandering slowly, small pitch (forward flight), kept clear of obstacles."""
+    poses: list[tuple[NDArray[np.float64], float, float]] = []
+    foot = np.array(scene.footprint) if scene.footprint else np.zeros((0, 3))
+    tries = 0
+    while len(poses) < n and tries < 50 * n:
+        tries += 1
+        if not poses or rng.random() < 0.15:  # start a new leg
+            pos = np.array([rng.uniform(-2, 20), rng.uniform(-8, 8), rng.uniform(1.0, 4.0)])
+            yaw = float(rng.normal(0, 0.5))
+        else:
+            prev, yaw, _ = poses[-1]
+            yaw = float(yaw + rng.normal(0, 0.15))
+            step = rng.uniform(0.8, 2.5)
+            pos = prev + np.array([math.cos(yaw) * step, math.sin(yaw) * step,
+                                   rng.normal(0, 0.15)])
+            pos[2] = float(np.clip(pos[2], 0.8, 4.5))
+        if len(foot) and np.min(np.hypot(foot[:, 0] - pos[0], foot[:, 1] - pos[1]) - foot[:, 2]) \
+                < clearance_m:
+            continue
+        pitch = float(rng.normal(0.08, 0.05))
+        poses.append((pos, yaw, pitch))
+    return poses
