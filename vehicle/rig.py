@@ -1,0 +1,304 @@
+"""The wide stereo rig: two pinhole cameras yawed outward, rendered with PyBullet's TinyRenderer.
+
+Geometry (all documented in the calibration file the stack reads):
+
+* Camera optical frame is OpenCV's (x right, y down, z forward). Square pixels, no distortion.
+* Pixel coordinates follow OpenCV: the centre of the top-left pixel is (0, 0), so the image
+  centre is ``cx = (W - 1) / 2``, ``cy = (H - 1) / 2``; ``fx = fy = (W / 2) / tan(HFOV / 2)``.
+* The left camera sits at ``+baseline/2`` on body y and is yawed ``+yaw`` (toward +y, left);
+  the right camera at ``-baseline/2``, yawed ``-yaw``; ``yaw = (total_hfov - hfov) / 2``.
+  An optional ``pitch_deg`` tilts both down.
+* Depth images are **z-depth** (along the optical axis) in metres, float32, converted from the
+  OpenGL depth buffer with ``z = far * near / (far - (far - near) * d)``. Pixels that see
+  nothing (sky) read ``far_m``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, Protocol
+
+import numpy as np
+import pybullet as p
+import yaml
+from numpy.typing import ArrayLike, NDArray
+from pydantic import Field, model_validator
+
+from vehicle.config import StrictModel, load_yaml_model, resolve_preset, validate_model
+from vehicle.errors import ConfigError, SimulationError
+from vehicle.frames import quat_xyzw_to_matrix
+
+F64 = NDArray[np.float64]
+CameraName = Literal["left", "right"]
+CAMERA_IDS: dict[str, int] = {"left": 0, "right": 1}
+
+RESOLUTIONS: dict[str, tuple[int, int]] = {"160x120": (160, 120), "320x240": (320, 240), "640x480": (640, 480)}
+
+# Columns: optical x, y, z expressed in FLU (x right = -y_flu, y down = -z_flu, z fwd = x_flu).
+R_FLU_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+# OpenGL camera (x right, y up, looking along -z) from the optical frame.
+_R_GL_OPTICAL = np.diag([1.0, -1.0, -1.0])
+
+
+class RigPreset(StrictModel):
+    """A rig geometry (``fixtures/vehicle/rigs/<name>.yaml``)."""
+
+    name: str
+    hfov_deg: float = Field(gt=1, lt=179)
+    total_hfov_deg: float = Field(gt=1, lt=359)
+    baseline_m: float = Field(gt=0)
+    mount_position_flu_m: tuple[float, float, float] = (0.12, 0.0, 0.02)
+    pitch_deg: float = 0.0
+    near_m: float = Field(0.05, gt=0)
+    far_m: float = Field(60.0, gt=0)
+
+    @model_validator(mode="after")
+    def _check(self) -> RigPreset:
+        if self.total_hfov_deg < self.hfov_deg:
+            raise ValueError("total_hfov_deg must be >= hfov_deg")
+        if self.total_hfov_deg > 2 * self.hfov_deg:
+            raise ValueError("total_hfov_deg > 2 * hfov_deg: the cameras would not overlap")
+        if self.far_m <= self.near_m:
+            raise ValueError("far_m must be > near_m")
+        return self
+
+    @property
+    def yaw_deg(self) -> float:
+        """Outward yaw of each camera."""
+        return (self.total_hfov_deg - self.hfov_deg) / 2.0
+
+
+def load_rig_preset(name_or_path: str | Path) -> RigPreset:
+    return load_yaml_model(RigPreset, resolve_preset(name_or_path, "rigs"))
+
+
+class RigConfig(StrictModel):
+    """Which rig the simulation carries: a preset, a resolution, optional overrides."""
+
+    preset: str = "sim"
+    resolution: Literal["160x120", "320x240", "640x480"] = "320x240"
+    baseline_m: float | None = Field(None, gt=0)
+
+    def resolve(self) -> tuple[RigPreset, int, int]:
+        pr = load_rig_preset(self.preset)
+        if self.baseline_m is not None:
+            pr = validate_model(RigPreset, {**pr.model_dump(), "baseline_m": self.baseline_m}, "rig")
+        w, h = RESOLUTIONS[self.resolution]
+        return pr, w, h
+
+
+def _rot_z(a: float) -> F64:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _rot_y(a: float) -> F64:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+@dataclass(frozen=True)
+class CameraCalibration:
+    camera_matrix: F64  # 3×3 K
+    distortion: F64  # 5 plumb_bob coefficients (all zero)
+    hfov_deg: float
+    vfov_deg: float
+    T_body_camera: F64  # 4×4, optical frame -> body FLU
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "camera_matrix": {"rows": 3, "cols": 3, "data": [float(v) for v in self.camera_matrix.ravel()]},
+            "distortion_model": "plumb_bob",
+            "distortion_coefficients": {"rows": 1, "cols": 5, "data": [float(v) for v in self.distortion]},
+            "hfov_deg": float(self.hfov_deg),
+            "vfov_deg": float(self.vfov_deg),
+            "T_body_camera": {"rows": 4, "cols": 4, "data": [float(v) for v in self.T_body_camera.ravel()]},
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], where: str) -> CameraCalibration:
+        try:
+            k = np.array(d["camera_matrix"]["data"], dtype=float).reshape(3, 3)
+            dist = np.array(d["distortion_coefficients"]["data"], dtype=float).reshape(5)
+            t = np.array(d["T_body_camera"]["data"], dtype=float).reshape(4, 4)
+            return cls(k, dist, float(d["hfov_deg"]), float(d["vfov_deg"]), t)
+        except (KeyError, TypeError, ValueError) as err:
+            raise ConfigError(f"{where}: malformed camera calibration: {err!r}") from err
+
+
+@dataclass(frozen=True)
+class RigCalibration:
+    """Intrinsics and extrinsics of both cameras, exactly as simulated (the file the stack reads)."""
+
+    rig_name: str
+    image_width: int
+    image_height: int
+    cameras: dict[str, CameraCalibration]
+    depth_kind: str = "z"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "rig_name": self.rig_name,
+            "depth_kind": self.depth_kind,
+            "image_width": self.image_width,
+            "image_height": self.image_height,
+            "cameras": {n: self.cameras[n].to_dict() for n in ("left", "right")},
+        }
+
+    def to_yaml(self, path: str | Path) -> Path:
+        out = Path(path)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None))
+        return out
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> RigCalibration:
+        pth = Path(path)
+        try:
+            d = yaml.safe_load(pth.read_text())
+            cams = {n: CameraCalibration.from_dict(d["cameras"][n], f"{pth}: cameras.{n}") for n in ("left", "right")}
+            return cls(str(d["rig_name"]), int(d["image_width"]), int(d["image_height"]), cams, str(d["depth_kind"]))
+        except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
+            raise ConfigError(f"{pth}: not a rig calibration file: {err!r}") from err
+
+
+@dataclass(frozen=True)
+class CameraImage:
+    camera_id: int  # 0 left, 1 right
+    time_ns: int  # capture time (sim)
+    rgb: NDArray[np.uint8]  # H×W×3
+    depth: NDArray[np.float32]  # H×W, z-depth metres
+
+
+@dataclass(frozen=True)
+class StereoFrame:
+    time_ns: int
+    left: CameraImage
+    right: CameraImage
+
+    def camera(self, camera_id: int) -> CameraImage:
+        return self.left if camera_id == 0 else self.right
+
+
+class PoseSource(Protocol):
+    """What the rig needs from a simulation (implemented by :class:`~vehicle.sim.Simulation`)."""
+
+    @property
+    def client_id(self) -> int: ...
+
+    @property
+    def time_ns(self) -> int: ...
+
+    def body_pose(self) -> tuple[F64, F64]:
+        """(position ENU, R_enu_flu) of the body now."""
+        ...
+
+
+def build_calibration(preset: RigPreset, width: int, height: int) -> RigCalibration:
+    hfov = math.radians(preset.hfov_deg)
+    f = (width / 2.0) / math.tan(hfov / 2.0)
+    vfov = 2.0 * math.atan((height / 2.0) / f)
+    k = np.array([[f, 0.0, (width - 1) / 2.0], [0.0, f, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
+    yaw = math.radians(preset.yaw_deg)
+    pitch = math.radians(preset.pitch_deg)
+    mount = np.asarray(preset.mount_position_flu_m, dtype=float)
+    cams = {}
+    for name, sign in (("left", 1.0), ("right", -1.0)):
+        r = _rot_z(sign * yaw) @ _rot_y(pitch) @ R_FLU_OPTICAL
+        t = np.eye(4)
+        t[:3, :3] = r
+        t[:3, 3] = mount + np.array([0.0, sign * preset.baseline_m / 2.0, 0.0])
+        cams[name] = CameraCalibration(k.copy(), np.zeros(5), preset.hfov_deg, math.degrees(vfov), t)
+    return RigCalibration(preset.name, width, height, cams)
+
+
+def opengl_projection(k: F64, width: int, height: int, near: float, far: float) -> list[float]:
+    """Column-major OpenGL projection that maps optical points to the OpenCV pixel of ``k``.
+
+    x_ndc = 2 (u + 0.5) / W - 1 and y_ndc = 1 - 2 (v + 0.5) / H for the OpenCV pixel (u, v).
+    """
+    fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
+    m = np.zeros((4, 4))
+    m[0, 0] = 2 * fx / width
+    m[0, 2] = -(2 * (cx + 0.5) / width - 1)
+    m[1, 1] = 2 * fy / height
+    m[1, 2] = (2 * (cy + 0.5) / height - 1)
+    m[2, 2] = -(far + near) / (far - near)
+    m[2, 3] = -2 * far * near / (far - near)
+    m[3, 2] = -1.0
+    return [float(v) for v in m.T.ravel()]
+
+
+def depth_buffer_to_z(buf: NDArray[np.floating[Any]], near: float, far: float) -> NDArray[np.float32]:
+    """OpenGL depth-buffer values in [0, 1] -> z-depth in metres (``far`` where nothing was hit)."""
+    d = np.asarray(buf, dtype=np.float64)
+    z = far * near / (far - (far - near) * d)
+    return np.minimum(z, far).astype(np.float32)
+
+
+class StereoRig:
+    """Renders both cameras at the body's current pose. Created by :class:`~vehicle.sim.Simulation`."""
+
+    def __init__(self, preset: RigPreset, width: int, height: int, renderer: int = p.ER_TINY_RENDERER) -> None:
+        self.preset = preset
+        self.width = width
+        self.height = height
+        self.renderer = renderer
+        self.calibration = build_calibration(preset, width, height)
+        self._proj = {
+            n: opengl_projection(c.camera_matrix, width, height, preset.near_m, preset.far_m)
+            for n, c in self.calibration.cameras.items()
+        }
+
+    def camera_pose_enu(self, src: PoseSource, camera: CameraName) -> tuple[F64, F64]:
+        """(position ENU, R_enu_optical) of one camera now."""
+        pos, r_wb = src.body_pose()
+        t_bc = self.calibration.cameras[camera].T_body_camera
+        return pos + r_wb @ t_bc[:3, 3], r_wb @ t_bc[:3, :3]
+
+    def view_matrix(self, src: PoseSource, camera: CameraName) -> list[float]:
+        c_pos, r_wc = self.camera_pose_enu(src, camera)
+        r_gl_w = _R_GL_OPTICAL @ r_wc.T
+        m = np.eye(4)
+        m[:3, :3] = r_gl_w
+        m[:3, 3] = -r_gl_w @ c_pos
+        return [float(v) for v in m.T.ravel()]
+
+    def render_camera(self, src: PoseSource, camera: CameraName) -> CameraImage:
+        try:
+            _, _, rgba, depth, _ = p.getCameraImage(
+                self.width,
+                self.height,
+                viewMatrix=self.view_matrix(src, camera),
+                projectionMatrix=self._proj[camera],
+                renderer=self.renderer,
+                flags=p.ER_NO_SEGMENTATION_MASK,
+                shadow=0,
+                physicsClientId=src.client_id,
+            )
+        except p.error as err:
+            raise SimulationError(f"render of camera {camera!r} failed: {err}") from err
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(self.height, self.width, 4)[:, :, :3].copy()
+        z = depth_buffer_to_z(np.asarray(depth, dtype=np.float32).reshape(self.height, self.width),
+                              self.preset.near_m, self.preset.far_m)
+        return CameraImage(CAMERA_IDS[camera], src.time_ns, rgb, z)
+
+    def render(self, src: PoseSource) -> StereoFrame:
+        """Both cameras at the current sim time."""
+        return StereoFrame(src.time_ns, self.render_camera(src, "left"), self.render_camera(src, "right"))
+
+    def project(self, src: PoseSource, camera: CameraName, points_enu_m: ArrayLike) -> tuple[F64, F64]:
+        """OpenCV pixel coordinates (N×2) and z-depth (N,) of world points in one camera."""
+        pts = np.atleast_2d(np.asarray(points_enu_m, dtype=float))
+        c_pos, r_wc = self.camera_pose_enu(src, camera)
+        pc = (pts - c_pos) @ r_wc  # rows: R_wc^T (p - c)
+        k = self.calibration.cameras[camera].camera_matrix
+        z = pc[:, 2]
+        uv = np.stack([k[0, 0] * pc[:, 0] / z + k[0, 2], k[1, 1] * pc[:, 1] / z + k[1, 2]], axis=1)
+        return uv, z
+
+
+def pose_from_state(position_enu_m: ArrayLike, quat_xyzw: ArrayLike) -> tuple[F64, F64]:
+    return np.asarray(position_enu_m, dtype=float), quat_xyzw_to_matrix(quat_xyzw)

@@ -1,0 +1,153 @@
+"""Builds a :class:`~vehicle.worlds.World` into a PyBullet client: ground, textured obstacle meshes.
+
+Visual meshes are generated here (with UVs in metres, so a texture tile covers the same area
+on every obstacle); collision shapes are PyBullet primitives (plane, cylinder, box, capsule).
+Textures are made with numpy from the world seed, written to a temporary directory only long
+enough for ``p.loadTexture`` to read them.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pybullet as p
+
+from vehicle.errors import SimulationError
+from vehicle.textures import make_texture
+from vehicle.worlds import Obstacle, World
+
+TEXTURE_TILE_M = {"bark": 1.0, "ground": 3.0, "wall": 2.0, "cloth": 1.0}
+TEXTURE_VARIANTS = {"bark": 4, "ground": 1, "wall": 3, "cloth": 2}
+CYLINDER_SEGMENTS = 16
+GROUND_MARGIN_M = 60.0  # textured ground extends this far beyond the world bounds
+
+
+@dataclass(frozen=True)
+class Scene:
+    ground_id: int
+    obstacle_ids: tuple[int, ...]  # body id of world.obstacles[i]
+    body_to_obstacle: dict[int, int]
+    texture_ids: dict[str, tuple[int, ...]]
+
+
+def _cylinder_mesh(r: float, h: float, tile: float) -> tuple[list[list[float]], list[int], list[list[float]], list[list[float]]]:
+    n = CYLINDER_SEGMENTS
+    v, uv, nr, idx = [], [], [], []
+    circ = 2 * math.pi * r
+    for j in range(n + 1):
+        a = 2 * math.pi * j / n
+        c, s = math.cos(a), math.sin(a)
+        for z in (-h / 2, h / 2):
+            v.append([r * c, r * s, z])
+            uv.append([circ * j / n / tile, (z + h / 2) / tile])
+            nr.append([c, s, 0.0])
+    for j in range(n):
+        b0, t0, b1, t1 = 2 * j, 2 * j + 1, 2 * j + 2, 2 * j + 3
+        idx += [b0, b1, t1, b0, t1, t0]
+    top = len(v)
+    v.append([0.0, 0.0, h / 2])
+    uv.append([0.0, 0.0])
+    nr.append([0.0, 0.0, 1.0])
+    for j in range(n + 1):
+        a = 2 * math.pi * j / n
+        v.append([r * math.cos(a), r * math.sin(a), h / 2])
+        uv.append([r * math.cos(a) / tile, r * math.sin(a) / tile])
+        nr.append([0.0, 0.0, 1.0])
+    for j in range(n):
+        idx += [top, top + 1 + j, top + 2 + j]
+    return v, idx, uv, nr
+
+
+def _box_mesh(sx: float, sy: float, sz: float, tile: float) -> tuple[list[list[float]], list[int], list[list[float]], list[list[float]]]:
+    hx, hy, hz = sx / 2, sy / 2, sz / 2
+    v, uv, nr, idx = [], [], [], []
+    # (normal, u axis, v axis, half extents along normal/u/v)
+    faces = [
+        ((1, 0, 0), (0, 1, 0), (0, 0, 1), hx, hy, hz),
+        ((-1, 0, 0), (0, -1, 0), (0, 0, 1), hx, hy, hz),
+        ((0, 1, 0), (-1, 0, 0), (0, 0, 1), hy, hx, hz),
+        ((0, -1, 0), (1, 0, 0), (0, 0, 1), hy, hx, hz),
+        ((0, 0, 1), (1, 0, 0), (0, 1, 0), hz, hx, hy),
+        ((0, 0, -1), (-1, 0, 0), (0, 1, 0), hz, hx, hy),
+    ]
+    for nrm, ua, va, hn, hu, hv in faces:
+        base = len(v)
+        n_, u_, w_ = np.array(nrm, float), np.array(ua, float), np.array(va, float)
+        for su, sv in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+            pt = n_ * hn + u_ * hu * su + w_ * hv * sv
+            v.append(pt.tolist())
+            uv.append([(su + 1) * hu / tile, (sv + 1) * hv / tile])
+            nr.append(list(nrm))
+        idx += [base, base + 1, base + 2, base, base + 2, base + 3]
+    return v, idx, uv, nr
+
+
+def _make_textures(cid: int, world: World) -> dict[str, tuple[int, ...]]:
+    rng = np.random.default_rng([world.seed, 7919])
+    low = world.texture == "low"
+    out: dict[str, tuple[int, ...]] = {}
+    with tempfile.TemporaryDirectory(prefix="vehicle-tex-") as tmp:
+        for kind, count in TEXTURE_VARIANTS.items():
+            ids = []
+            for k in range(count):
+                img = make_texture(kind, rng, 128, low_texture=low)  # type: ignore[arg-type]
+                path = Path(tmp) / f"{kind}{k}.png"
+                cv2.imwrite(str(path), img[:, :, ::-1])
+                ids.append(p.loadTexture(str(path), physicsClientId=cid))
+            out[kind] = tuple(ids)
+    return out
+
+
+def _visual(cid: int, o: Obstacle) -> int:
+    tile = TEXTURE_TILE_M.get(o.texture, 1.0)
+    if o.kind == "cylinder":
+        v, idx, uv, nr = _cylinder_mesh(o.radius_m, o.height_m, tile)
+    elif o.kind == "box":
+        v, idx, uv, nr = _box_mesh(*o.size_m, tile)
+    else:
+        return p.createVisualShape(p.GEOM_CAPSULE, radius=o.radius_m, length=max(o.height_m - 2 * o.radius_m, 1e-3),
+                                   physicsClientId=cid)
+    return p.createVisualShape(p.GEOM_MESH, vertices=v, indices=idx, uvs=uv, normals=nr, physicsClientId=cid)
+
+
+def _collision(cid: int, o: Obstacle) -> int:
+    if o.kind == "cylinder":
+        return p.createCollisionShape(p.GEOM_CYLINDER, radius=o.radius_m, height=o.height_m, physicsClientId=cid)
+    if o.kind == "box":
+        return p.createCollisionShape(p.GEOM_BOX, halfExtents=[s / 2 for s in o.size_m], physicsClientId=cid)
+    return p.createCollisionShape(p.GEOM_CAPSULE, radius=o.radius_m, height=max(o.height_m - 2 * o.radius_m, 1e-3),
+                                  physicsClientId=cid)
+
+
+def build_scene(cid: int, world: World) -> Scene:
+    """Create the ground and every obstacle of ``world`` in client ``cid``."""
+    try:
+        tex = _make_textures(cid, world)
+        gcol = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
+        (x0, y0), (x1, y1) = world.bounds_min_enu_m, world.bounds_max_enu_m
+        m = GROUND_MARGIN_M
+        gv = [[x0 - m, y0 - m, 0.0], [x1 + m, y0 - m, 0.0], [x1 + m, y1 + m, 0.0], [x0 - m, y1 + m, 0.0]]
+        t = TEXTURE_TILE_M["ground"]
+        guv = [[a[0] / t, a[1] / t] for a in gv]
+        gvis = p.createVisualShape(p.GEOM_MESH, vertices=gv, indices=[0, 1, 2, 0, 2, 3], uvs=guv,
+                                   normals=[[0.0, 0.0, 1.0]] * 4, physicsClientId=cid)
+        ground = p.createMultiBody(0, gcol, gvis, physicsClientId=cid)
+        p.changeVisualShape(ground, -1, textureUniqueId=tex["ground"][0], rgbaColor=[1, 1, 1, 1], physicsClientId=cid)
+        p.changeDynamics(ground, -1, lateralFriction=0.8, restitution=0.0, physicsClientId=cid)
+        ids = []
+        for i, o in enumerate(world.obstacles):
+            q = p.getQuaternionFromEuler([0.0, 0.0, o.yaw_rad])
+            body = p.createMultiBody(0, _collision(cid, o), _visual(cid, o), basePosition=list(o.position_at(0)),
+                                     baseOrientation=q, physicsClientId=cid)
+            variants = tex[o.texture]
+            p.changeVisualShape(body, -1, textureUniqueId=variants[i % len(variants)], rgbaColor=[1, 1, 1, 1],
+                                physicsClientId=cid)
+            ids.append(body)
+    except p.error as err:
+        raise SimulationError(f"cannot build world {world.name!r} in PyBullet: {err}") from err
+    return Scene(ground, tuple(ids), {b: i for i, b in enumerate(ids)}, tex)
