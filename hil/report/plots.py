@@ -1,0 +1,289 @@
+"""The report's figures (matplotlib, Agg canvas; no pyplot global state).
+
+- trajectory: top-down view over the obstacle map (paper Fig. 11 and 13a)
+- heading/velocity: v_d and psi_t over time (Fig. 13b)
+- collision probability against velocity (Fig. 12b)
+- clearance and altitude over time
+
+The world is duck-typed on vehicle.worlds.World: ``obstacles`` (each with ``kind`` in
+cylinder/box/capsule, ``position_enu_m``, ``size_m`` full extents, ``radius_m``, ``height_m``,
+``yaw_rad``, optional ``motion`` and ``position_at(t_ns)``), ``start``, ``goal`` and ``bounds``.
+Missing attributes are skipped, so a record without its world still plots.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle, Patch, Polygon
+
+from hil.record.record import FlightRecord
+from vehicle.frames import matrix_to_euler_rpy, quat_xyzw_to_matrix, wrap_pi
+
+DPI = 110
+C_TRUTH = "#1a7f37"
+C_EST = "#0969da"
+C_CMD = "#8250df"
+C_OBST = "#6e7781"
+C_COLL = "#cf222e"
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def _vec(x: Any) -> np.ndarray | None:
+    if x is None:
+        return None
+    a = np.asarray(x, dtype=float).reshape(-1)
+    return a if len(a) >= 2 and np.isfinite(a[:2]).all() else None
+
+
+def world_start_goal(world: Any, summary: dict[str, Any]) -> tuple[np.ndarray | None, np.ndarray | None]:
+    start = _vec(getattr(world, "start", None)) if world is not None else None
+    goal = _vec(getattr(world, "goal", None)) if world is not None else None
+    if start is None:
+        start = _vec(summary.get("start_enu"))
+    if goal is None:
+        goal = _vec(summary.get("goal_enu"))
+    return start, goal
+
+
+def world_bounds(world: Any) -> tuple[float, float, float, float] | None:
+    """(xmin, xmax, ymin, ymax) from ``world.bounds`` in any of the usual shapes."""
+    b = getattr(world, "bounds", None) if world is not None else None
+    if b is None:
+        return None
+    for lo_name, hi_name in (("min_enu", "max_enu"), ("lo", "hi"), ("min", "max"), ("min_m", "max_m")):
+        lo, hi = getattr(b, lo_name, None), getattr(b, hi_name, None)
+        if lo is not None and hi is not None:
+            return float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])
+    try:
+        a = np.asarray(b, dtype=float)
+    except (TypeError, ValueError):
+        return None
+    if a.shape == (2, 2) or a.shape == (2, 3):  # [[xmin, ymin(, zmin)], [xmax, ymax(, zmax)]]
+        return float(a[0, 0]), float(a[1, 0]), float(a[0, 1]), float(a[1, 1])
+    if a.shape == (4,):  # xmin, xmax, ymin, ymax
+        return float(a[0]), float(a[1]), float(a[2]), float(a[3])
+    return None
+
+
+def _obstacle_patch(o: Any, centre: np.ndarray, **style: Any) -> Any:
+    kind = str(getattr(o, "kind", "cylinder"))
+    if kind == "box":
+        size = np.asarray(getattr(o, "size_m", (1.0, 1.0, 1.0)), dtype=float)
+        yaw = float(getattr(o, "yaw_rad", 0.0))
+        hx, hy = size[0] / 2, size[1] / 2
+        c, s = math.cos(yaw), math.sin(yaw)
+        corners = [(centre[0] + c * x - s * y, centre[1] + s * x + c * y)
+                   for x, y in ((-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy))]
+        return Polygon(corners, closed=True, **style)
+    r = getattr(o, "radius_m", None)
+    if r is None:
+        size = np.asarray(getattr(o, "size_m", (1.0, 1.0, 1.0)), dtype=float)
+        r = 0.5 * max(size[0], size[1])
+    return Circle((centre[0], centre[1]), float(r), **style)
+
+
+def _draw_obstacles(ax: Axes, world: Any, t_end_ns: int, altitude_m: float | None) -> bool:
+    obstacles: Sequence[Any] = list(getattr(world, "obstacles", []) or []) if world is not None else []
+    moving = False
+    for o in obstacles:
+        p0 = np.asarray(getattr(o, "position_enu_m", getattr(o, "position", (0, 0, 0))), dtype=float)
+        # Obstacles the flight altitude passes over (their top below it) are drawn lighter.
+        top = p0[2] + float(getattr(o, "height_m", math.inf)) / 2
+        low = altitude_m is not None and top < altitude_m
+        style = {"facecolor": C_OBST, "edgecolor": "#24292f", "linewidth": 0.6,
+                 "alpha": 0.35 if low else 0.8, "zorder": 2}
+        if getattr(o, "motion", None) is not None and hasattr(o, "position_at"):
+            moving = True
+            ts = np.linspace(0, max(t_end_ns, 1), 60).astype(np.int64)
+            track = np.array([np.asarray(o.position_at(int(t)), dtype=float) for t in ts])
+            ax.plot(track[:, 0], track[:, 1], ":", color=C_OBST, lw=1.0, zorder=2)
+            style.update(facecolor="none", linestyle="--")
+        ax.add_patch(_obstacle_patch(o, p0, **style))
+    return moving
+
+
+def plot_trajectory(record: FlightRecord, world: Any, path: Path) -> Path:
+    """Top-down trajectory (ENU metres): truth, estimate, obstacles, start/goal, collisions."""
+    b = world_bounds(world)
+    aspect = 1.0 if b is None else (b[3] - b[2]) / max(b[1] - b[0], 1e-6)
+    fig = Figure(figsize=(7.5, min(max(7.5 * aspect + 0.6, 4.0), 10.0)), layout="constrained")
+    ax = fig.add_subplot()
+    summary = record.summary
+    p = record.truth_position_enu
+    altitude = float(np.median(p[:, 2])) if len(p) else None
+    moving = _draw_obstacles(ax, world, record.t_ns[-1] if len(record.t_ns) else 0, altitude)
+    handles: list[Any] = [Patch(facecolor=C_OBST, edgecolor="#24292f", alpha=0.8, label="obstacle")]
+    if moving:
+        handles.append(Line2D([], [], ls=":", color=C_OBST, label="moving obstacle path"))
+    if len(p):
+        ax.plot(p[:, 0], p[:, 1], "-", color=C_TRUTH, lw=2.0, zorder=4)
+        handles.append(Line2D([], [], color=C_TRUTH, lw=2.0, label="trajectory (truth)"))
+        e = record.est_position_ned
+        ax.plot(e[:, 1], e[:, 0], "--", color=C_EST, lw=1.2, zorder=5)  # NED -> ENU: (east, north)
+        handles.append(Line2D([], [], color=C_EST, ls="--", lw=1.2, label="estimate (autopilot)"))
+    start, goal = world_start_goal(world, summary)
+    if start is not None:
+        ax.plot(start[0], start[1], "o", ms=10, mfc="white", mec="black", mew=2, zorder=6)
+        handles.append(Line2D([], [], marker="o", ls="", ms=9, mfc="white", mec="black", mew=2, label="start"))
+    if goal is not None:
+        ax.plot(goal[0], goal[1], "*", ms=18, color="#bf8700", mec="black", zorder=6)
+        r = float(summary.get("goal_radius_m") or 0.0)
+        if r > 0:
+            ax.add_patch(Circle((goal[0], goal[1]), r, fill=False, ec="#bf8700", ls="--", zorder=6))
+        handles.append(Line2D([], [], marker="*", ls="", ms=14, color="#bf8700", mec="black", label="goal"))
+    if record.collisions:
+        c = np.array([col.position_enu for col in record.collisions])
+        ax.plot(c[:, 0], c[:, 1], "X", ms=12, color=C_COLL, mec="black", zorder=7)
+        handles.append(Line2D([], [], marker="X", ls="", ms=11, color=C_COLL, mec="black",
+                              label=f"collision ({len(record.collisions)})"))
+    if b is not None:
+        ax.set_xlim(b[0], b[1])
+        ax.set_ylim(b[2], b[3])
+    ax.set_aspect("equal", adjustable="datalim" if b is None else "box")
+    ax.set_xlabel("east x [m]")
+    ax.set_ylabel("north y [m]")
+    title = "Top-down trajectory"
+    if summary.get("scenario"):
+        title += f" — {summary['scenario']}" + (f" (seed {summary['seed']})" if "seed" in summary else "")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(handles=handles, loc="best", fontsize=8, framealpha=0.9)
+    return _save(fig, path)
+
+
+def _seconds(t_ns: np.ndarray) -> np.ndarray:
+    return np.asarray(t_ns, dtype=np.int64) / 1e9
+
+
+def _no_data(ax: Axes, what: str) -> None:
+    ax.text(0.5, 0.5, f"no {what} recorded", ha="center", va="center", transform=ax.transAxes,
+            color="#57606a")
+
+
+def plot_velocity_heading(record: FlightRecord, path: Path) -> Path:
+    """v_d and psi_t over time (Fig. 13b), with the vehicle's true speed and heading."""
+    fig = Figure(figsize=(8.0, 5.5), layout="constrained")
+    ax_v, ax_h = fig.subplots(2, 1, sharex=True)
+    vd = record.value("v_d")
+    t = _seconds(record.t_ns)
+    speed = np.linalg.norm(record.truth_velocity_enu[:, :2], axis=1) if len(t) else np.zeros(0)
+    if len(vd.t_ns):
+        ax_v.step(_seconds(vd.t_ns), vd.value, where="post", color=C_CMD, lw=1.5, label="$v_d$ (stack)")
+    if len(t):
+        ax_v.plot(t, speed, color=C_TRUTH, lw=1.0, alpha=0.8, label="horizontal speed (truth)")
+    if not len(vd.t_ns) and not len(t):
+        _no_data(ax_v, "velocity")
+    ax_v.set_ylabel("velocity [m/s]")
+    ax_v.set_title("Desired velocity $v_d$ and heading angle $\\psi_t$")
+    ax_v.grid(True, alpha=0.3)
+    if ax_v.get_legend_handles_labels()[0]:
+        ax_v.legend(loc="best", fontsize=8)
+
+    psi = record.value("psi_t")
+    if len(psi.t_ns):
+        # psi_t is a NED heading (from north, clockwise): plotted in degrees, unwrapped.
+        ax_h.plot(_seconds(psi.t_ns), np.degrees(np.unwrap(psi.value)), color=C_CMD, lw=1.5,
+                  label="$\\psi_t$ (stack, NED)")
+    if len(t):
+        yaw_enu = np.array([matrix_to_euler_rpy(quat_xyzw_to_matrix(q))[2] for q in record.truth_quat_xyzw])
+        yaw_ned = np.array([wrap_pi(math.pi / 2 - y) for y in yaw_enu])
+        ax_h.plot(t, np.degrees(np.unwrap(yaw_ned)), color=C_TRUTH, lw=1.0, alpha=0.8,
+                  label="heading (truth, NED)")
+    if not len(psi.t_ns) and not len(t):
+        _no_data(ax_h, "heading")
+    ax_h.set_ylabel("heading [deg]")
+    ax_h.set_xlabel("sim time [s]")
+    ax_h.grid(True, alpha=0.3)
+    if ax_h.get_legend_handles_labels()[0]:
+        ax_h.legend(loc="best", fontsize=8)
+    return _save(fig, path)
+
+
+def plot_collision_probability(record: FlightRecord, path: Path) -> Path:
+    """p_coll with the velocity command (Fig. 12b): over time, and v_d against p_coll."""
+    fig = Figure(figsize=(10.0, 4.2), layout="constrained")
+    ax_t, ax_s = fig.subplots(1, 2, width_ratios=[1.6, 1.0])
+    pc, vd = record.value("p_coll"), record.value("v_d")
+    if len(pc.t_ns):
+        ax_t.plot(_seconds(pc.t_ns), pc.value, color=C_COLL, lw=1.4, label="$p_{coll}$")
+    else:
+        _no_data(ax_t, "p_coll")
+    ax_t.set_ylim(-0.02, 1.02)
+    ax_t.set_xlabel("sim time [s]")
+    ax_t.set_ylabel("collision probability $p_{coll}$")
+    ax_t.grid(True, alpha=0.3)
+    ax_t.set_title("Collision probability and velocity command")
+    ax2 = ax_t.twinx()
+    if len(vd.t_ns):
+        ax2.step(_seconds(vd.t_ns), vd.value, where="post", color=C_CMD, lw=1.2, label="$v_d$")
+    ax2.set_ylabel("$v_d$ [m/s]", color=C_CMD)
+    h1, l1 = ax_t.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    if h1 or h2:
+        ax_t.legend(h1 + h2, l1 + l2, loc="upper right", fontsize=8)
+    # v_d against p_coll: the two are sent for the same frame (same capture time).
+    common, ia, ib = np.intersect1d(pc.t_ns, vd.t_ns, return_indices=True)
+    if len(common):
+        sc = ax_s.scatter(pc.value[ia], vd.value[ib], c=_seconds(common), s=10, cmap="viridis")
+        fig.colorbar(sc, ax=ax_s, label="sim time [s]")
+    else:
+        _no_data(ax_s, "p_coll / v_d pairs")
+    ax_s.set_xlim(-0.02, 1.02)
+    ax_s.set_xlabel("$p_{coll}$")
+    ax_s.set_ylabel("$v_d$ [m/s]")
+    ax_s.grid(True, alpha=0.3)
+    ax_s.set_title("$v_d$ against $p_{coll}$")
+    return _save(fig, path)
+
+
+def plot_clearance(record: FlightRecord, path: Path, min_clearance_m: float | None = None) -> Path:
+    """Minimum clearance to any obstacle and altitude over time, with events and collisions."""
+    fig = Figure(figsize=(8.0, 4.5), layout="constrained")
+    ax_c, ax_z = fig.subplots(2, 1, sharex=True)
+    t = _seconds(record.t_ns)
+    if len(t):
+        ax_c.plot(t, record.min_clearance_m, color=C_TRUTH, lw=1.2, label="minimum clearance")
+        ax_z.plot(t, record.truth_position_enu[:, 2], color=C_TRUTH, lw=1.2, label="altitude (truth)")
+        ax_z.plot(t, -record.est_position_ned[:, 2], "--", color=C_EST, lw=1.0, label="altitude (estimate)")
+    else:
+        _no_data(ax_c, "clearance")
+    if min_clearance_m is not None:
+        ax_c.axhline(min_clearance_m, color="#bf8700", ls="--", lw=1.0, label="required")
+    ax_c.axhline(0.0, color=C_COLL, lw=0.8)
+    for col in record.collisions:
+        ax_c.axvline(col.t_ns / 1e9, color=C_COLL, lw=0.8, alpha=0.6)
+    for ev in record.events:
+        ax_z.axvline(ev.t_ns / 1e9, color="#57606a", lw=0.6, ls=":", alpha=0.7)
+    ax_c.set_ylabel("clearance [m]")
+    ax_c.set_title("Clearance and altitude (dotted lines: events, red: collisions)")
+    ax_z.set_ylabel("altitude [m]")
+    ax_z.set_xlabel("sim time [s]")
+    for a in (ax_c, ax_z):
+        a.grid(True, alpha=0.3)
+        if a.get_legend_handles_labels()[0]:
+            a.legend(loc="best", fontsize=8)
+    return _save(fig, path)
+
+
+__all__ = [
+    "plot_clearance",
+    "plot_collision_probability",
+    "plot_trajectory",
+    "plot_velocity_heading",
+    "world_bounds",
+    "world_start_goal",
+]

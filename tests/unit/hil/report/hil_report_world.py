@@ -1,0 +1,75 @@
+"""A duck-typed stand-in for vehicle.worlds.World and a synthetic avoidance flight record."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hil.record import FlightRecord, FlightRecorder
+
+
+@dataclass
+class Obstacle:
+    kind: str
+    position_enu_m: tuple[float, float, float]
+    size_m: tuple[float, float, float]
+    radius_m: float = 0.0
+    height_m: float = 6.0
+    yaw_rad: float = 0.0
+    motion: object | None = None
+
+    def position_at(self, t_ns: int) -> tuple[float, float, float]:
+        if self.motion is None:
+            return self.position_enu_m
+        x, y, z = self.position_enu_m
+        return (x, y + 3.0 * math.sin(t_ns / 1e9 * 0.5), z)
+
+
+@dataclass
+class World:
+    obstacles: list[Obstacle] = field(default_factory=list)
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    goal: tuple[float, float, float] = (25.0, 0.0, 2.0)
+    bounds: tuple[tuple[float, float, float], tuple[float, float, float]] = ((-2.0, -12.5, 0.0), (27.0, 12.5, 10.0))
+
+
+def forest(seed: int = 0) -> World:
+    rng = np.random.default_rng(seed)
+    obs = [Obstacle("cylinder", (float(x), float(y), 3.0), (0.6, 0.6, 6.0), radius_m=0.3)
+           for x, y in zip(rng.uniform(3, 24, 30), rng.uniform(-11, 11, 30), strict=True)]
+    obs.append(Obstacle("box", (12.0, -6.0, 1.0), (3.0, 1.0, 2.0), height_m=2.0, yaw_rad=0.5))
+    obs.append(Obstacle("capsule", (18.0, 5.0, 3.0), (1.0, 1.0, 6.0), radius_m=0.5, motion="sway"))
+    return World(obstacles=obs)
+
+
+def synthetic_flight(out: Path, *, collide: bool = True) -> FlightRecord:
+    """20 s weaving from (0,0) to the goal at (25,0), 2 m up; stack values every frame."""
+    rec = FlightRecorder(out, images=False)
+    for k in range(1001):
+        t_ns = k * 20_000_000
+        t = t_ns / 1e9
+        x = 25.0 * t / 20.0
+        y = 2.0 * math.sin(t / 2.0)
+        vx, vy = 1.25, math.cos(t / 2.0)
+        yaw = math.atan2(vy, vx)
+        rec.add_state(t_ns, truth_position_enu=[x, y, 2.0], truth_velocity_enu=[vx, vy, 0.0],
+                      truth_quat_xyzw=[0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)],
+                      est_position_ned=[y + 0.1, x - 0.05, -2.02], est_velocity_ned=[vy, vx, 0.0],
+                      est_yaw_ned_rad=math.pi / 2 - yaw, min_clearance_m=1.0 + math.cos(t))
+        if k % 5 == 0:
+            p = 0.5 + 0.5 * math.sin(t)
+            rec.add_images(t_ns, k // 5, left_rgb=np.zeros((2, 2, 3), np.uint8),
+                           right_rgb=None if k % 50 == 0 else np.zeros((2, 2, 3), np.uint8))
+            rec.add_stack_value(t_ns, "p_coll", p)
+            rec.add_stack_value(t_ns, "v_d", 2.0 * (1 - p) + 0.3)
+            rec.add_stack_value(t_ns, "psi_t", math.pi / 2 - yaw)
+            rec.add_stack_value(t_ns, "lat_ms", float(10 + (k // 5) % 10))
+        if k == 100:
+            rec.add_event(t_ns, "mode", "OFFBOARD")
+        if collide and k == 600:
+            rec.add_collision(t_ns, [x, y, 2.0], "tree_7")
+    return rec.close({"scenario": "forest25", "seed": 3, "goal_enu": [25.0, 0.0, 2.0],
+                      "goal_radius_m": 1.0, "wall_time_s": 5.0, "start_enu": [0.0, 0.0, 0.0]})
