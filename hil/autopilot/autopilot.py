@@ -1,0 +1,740 @@
+"""The PX4-SITL-like autopilot: sensors -> EKF -> commander -> controllers -> mixer -> sim.
+
+Lockstep contract (for the runner): ``step()`` advances physics by one tick with the motor
+commands computed at the previous tick, then reads the sensors due at the new sim time,
+runs the estimator, the commander and the controllers, and sends the telemetry due at the
+new time.  ``step()`` never reads the links: MAVLink input takes effect only when
+``service_links()`` is called, at the sim time of that call.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20.common import MAVLink_message
+
+from hil.autopilot import telemetry as tm
+from hil.autopilot.commander import (
+    ACCEPTED,
+    DENIED,
+    FAILED,
+    FORCE_MAGIC,
+    SEV_CRITICAL,
+    SEV_INFO,
+    SEV_WARNING,
+    UNSUPPORTED,
+    Commander,
+    Health,
+)
+from hil.autopilot.config import AutopilotConfig
+from hil.autopilot.control import (
+    AttitudeController,
+    LandDetector,
+    Mixer,
+    PositionController,
+    RateController,
+    Setpoint,
+)
+from hil.autopilot.errors import ParamError
+from hil.autopilot.estimator import Estimate, Estimator
+from hil.autopilot.link import UdpLink
+from hil.autopilot.modes import mode_from_ids
+from hil.autopilot.params import SPEC_BY_NAME, Params
+from hil.autopilot.tlog import TlogWriter
+from vehicle import frames
+
+M = mavlink
+FailureHandler = Callable[[int, int, float], bool]
+
+# MAV_CMD_INJECT_FAILURE units the emulator handles itself.
+UNIT_GYRO = M.FAILURE_UNIT_SENSOR_GYRO
+UNIT_ACCEL = M.FAILURE_UNIT_SENSOR_ACCEL
+UNIT_MAG = M.FAILURE_UNIT_SENSOR_MAG
+UNIT_BARO = M.FAILURE_UNIT_SENSOR_BARO
+UNIT_GPS = M.FAILURE_UNIT_SENSOR_GPS
+UNIT_MOTOR = M.FAILURE_UNIT_SYSTEM_MOTOR
+UNIT_MAVLINK = M.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL
+SENSOR_UNITS = (UNIT_GYRO, UNIT_ACCEL, UNIT_MAG, UNIT_BARO, UNIT_GPS)
+F_OK, F_OFF, F_STUCK, F_GARBAGE = (
+    M.FAILURE_TYPE_OK,
+    M.FAILURE_TYPE_OFF,
+    M.FAILURE_TYPE_STUCK,
+    M.FAILURE_TYPE_GARBAGE,
+)
+
+HEADING_PERIOD_NS = 100_000_000  # emulated heading sensor (stands in for the magnetometer)
+IDLE_THRUST = 0.0  # armed on the ground, not taking off
+SIGNING_EPOCH_OFFSET = 34_715_520_000_000  # 2026-01-01 in MAVLink signing units (10 us since 2015)
+
+COUNTER_NAMES = (
+    "messages_received",
+    "bad_crc",
+    "bad_data",
+    "unknown_id",
+    "rejected_unsigned",
+    "rejected_bad_signature",
+    "other_target",
+    "invalid_fields",
+    "unsupported_messages",
+    "unsupported_commands",
+    "parse_errors",
+)
+
+
+class Autopilot:
+    def __init__(self, sim: Any, config: AutopilotConfig, seed: int) -> None:
+        self.sim = sim
+        self.cfg = config
+        self.params = Params(config.params)
+        self.rng = np.random.default_rng(seed)
+        self.events: list[tuple[int, str]] = []
+        self.counters: dict[str, int] = dict.fromkeys(COUNTER_NAMES, 0)
+        self.failures: dict[int, int] = {}
+        self._failure_handlers: dict[int, FailureHandler] = {}
+        self._stuck: dict[int, Any] = {}
+        self.time_ns: int = int(sim.time_ns)
+
+        qp = sim.quad.params
+        pos_flu = np.asarray(qp.motor_positions_flu_m, dtype=float)
+        pos_frd = frames.flu_to_frd(pos_flu)
+        # FLU -> FRD of a diagonal inertia keeps the diagonal (C J C^T with C = diag(1,-1,-1)).
+        c = np.diag([1.0, -1.0, -1.0])
+        inertia_frd = c @ np.asarray(qp.inertia, dtype=float) @ c.T
+        # A CCW rotor (+1) makes a clockwise (seen from above) reaction torque: + about FRD z.
+        self.mixer = Mixer(pos_frd, np.asarray(qp.spin_dirs, dtype=float), float(qp.max_thrust_per_motor_n),
+                           float(qp.k_torque_m), inertia_frd)
+        self.hover_thrust = float(qp.hover_command)
+        self.est = Estimator()
+        self.commander = Commander(self.params, config.boot_mode, self._emit)
+        self.pos_ctl = PositionController(self.hover_thrust)
+        self.att_ctl = AttitudeController()
+        self.rate_ctl = RateController()
+        self.land_det = LandDetector()
+        self.health = Health()
+        self.motor_cmd = np.zeros(4)
+        self.thrust = 0.0
+        self.yaw_sp = 0.0
+        self._last_ctrl_ns: int | None = None
+        self._hold_pos: np.ndarray | None = None
+        self._hold_yaw = 0.0
+        self._mode_seen = self.commander.mode
+        self._rtl_phase = 0
+        self.offboard_sp: Setpoint | None = None
+        self.offboard_kind: str | None = None
+        self.offboard_last_ns: int | None = None
+
+        # Local NED origin: where the vehicle is when the autopilot starts (as PX4's EKF
+        # origin is where it initialises); home is set there too and again at arming.
+        st = sim.true_state()
+        self._origin_enu = np.asarray(st.position_enu_m, dtype=float).copy()
+        self.home_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+        self.tlog = TlogWriter(config.tlog_path) if config.tlog_path is not None else None
+        self.links: dict[str, UdpLink] = {}
+        self.schedules: dict[str, tm.StreamSchedule] = {}
+        key = config.signing_key
+        try:
+            for i, lc in enumerate(config.links):
+                link = UdpLink(
+                    lc, config.system_id, config.component_id, key, i,
+                    SIGNING_EPOCH_OFFSET + self.time_ns // 10_000, record=self._record_out,
+                )
+                self.links[lc.name] = link
+                base = tm.ONBOARD_RATES_HZ if lc.mode == "onboard" else tm.NORMAL_RATES_HZ
+                rates = dict(base)
+                rates.update(config.stream_rates_hz)
+                self.schedules[lc.name] = tm.StreamSchedule(rates)
+        except Exception:
+            self.close()
+            raise
+        self._process_tick()
+
+    # ------------------------------------------------------------------ public state
+    @property
+    def mode(self) -> str:
+        return self.commander.mode
+
+    @property
+    def armed(self) -> bool:
+        return self.commander.armed
+
+    @property
+    def landed(self) -> bool:
+        return self.land_det.landed
+
+    @property
+    def estimate(self) -> Estimate:
+        return self.est.out
+
+    @property
+    def time_boot_ms(self) -> int:
+        return self.time_ns // 1_000_000
+
+    def register_failure_unit(self, unit: int, handler: FailureHandler) -> None:
+        """MAV_CMD_INJECT_FAILURE for ``unit`` calls ``handler(unit, failure_type, param3)``."""
+        self._failure_handlers[int(unit)] = handler
+
+    # ------------------------------------------------------------------ the tick
+    def step(self) -> None:
+        self.sim.quad.set_motor_commands(self.motor_cmd)
+        self.sim.step()
+        self.time_ns = int(self.sim.time_ns)
+        self._process_tick()
+
+    def _process_tick(self) -> None:
+        t = self.time_ns
+        imu_new = self._read_sensors(t)
+        self.health = self._health(t)
+        self.commander.tick(t, self.health, self.land_det.landed)
+        if imu_new:
+            self._control(t)
+        self._send_telemetry(t)
+
+    def _read_sensors(self, t: int) -> bool:
+        sim = self.sim
+        est = self.est
+        imu_new = False
+        s = sim.imu.sample()
+        if s is not None:
+            acc = self._apply_failure(UNIT_ACCEL, frames.flu_to_frd(s.accel_flu_mps2))
+            gyr = self._apply_failure(UNIT_GYRO, frames.flu_to_frd(s.gyro_flu_radps))
+            if acc is not None and gyr is not None:
+                est.imu(t, acc, gyr)
+                imu_new = True
+        if t % HEADING_PERIOD_NS == 0:
+            q = sim.true_state().quat_xyzw
+            r = frames.quat_xyzw_to_matrix(q)
+            yaw_ned = frames.yaw_enu_to_ned(math.atan2(r[1, 0], r[0, 0]))
+            yaw_ned += float(self.rng.normal(0.0, self.cfg.heading_noise_rad))
+            y = self._apply_failure(UNIT_MAG, np.array([yaw_ned]))
+            if y is not None:
+                est.heading(frames.wrap_pi(float(y[0])))
+        g = sim.gps.sample()
+        if g is not None:
+            pos = frames.enu_to_ned(np.asarray(g.position_enu_m, dtype=float) - self._origin_enu)
+            vel = frames.enu_to_ned(g.velocity_enu_mps)
+            pv = self._apply_failure(UNIT_GPS, np.concatenate([pos, vel]))
+            if pv is not None:
+                std = float(np.max(np.asarray(g.std_m, dtype=float)))
+                est.position(t, pv[0:3], pv[3:6], std)
+        b = sim.baro.sample()
+        if b is not None:
+            alt = self._apply_failure(UNIT_BARO, np.array([float(b.altitude_m) - self._origin_enu[2]]))
+            if alt is not None:
+                est.baro(t, float(alt[0]))
+        return imu_new
+
+    def _apply_failure(self, unit: int, value: np.ndarray) -> np.ndarray | None:
+        ft = self.failures.get(unit, F_OK)
+        if ft == F_OK:
+            self._stuck[unit] = value
+            return value
+        if ft == F_OFF:
+            return None
+        if ft == F_STUCK:
+            return self._stuck.get(unit, value)
+        if ft == F_GARBAGE:
+            return self.rng.normal(0.0, 100.0, value.shape)
+        return value
+
+    def _health(self, t: int) -> Health:
+        est = self.est
+        osig = self.offboard_last_ns is not None and (t - self.offboard_last_ns) <= int(
+            self.params["COM_OF_LOSS_T"] * 1e9
+        )
+        return Health(
+            imu_ok=est.imu_ok(t),
+            gps_ok=est.gps_ok(t),
+            baro_ok=est.baro_ok(t),
+            attitude_ok=est.attitude_ok(t),
+            local_position_ok=est.local_position_valid(t),
+            velocity_ok=est.velocity_valid(t),
+            altitude_ok=est.altitude_valid(t),
+            converged=est.converged(t),
+            offboard_signal=osig,
+            offboard_kind=self.offboard_kind if osig else None,
+        )
+
+    # ------------------------------------------------------------------ control
+    def _control(self, t: int) -> None:
+        dt = 0.004 if self._last_ctrl_ns is None else max(1e-4, (t - self._last_ctrl_ns) * 1e-9)
+        self._last_ctrl_ns = t
+        cm = self.commander
+        est = self.est.out
+        p = self.params
+        if cm.mode != self._mode_seen:
+            self._on_mode_change(cm.mode)
+        if not cm.armed:
+            self.motor_cmd = np.zeros(4)
+            self.thrust = 0.0
+            self.pos_ctl.reset()
+            self.rate_ctl.reset()
+            self.land_det.update(t, False, 0.0, self.hover_thrust, est, p, False)
+            self._hold_pos = None
+            return
+        sp, max_up = self._mode_setpoint(t)
+        wants_takeoff = self._wants_takeoff(sp, est)
+        if self.land_det.landed and not wants_takeoff:
+            self.motor_cmd = np.full(4, IDLE_THRUST)
+            self.thrust = IDLE_THRUST
+            self.pos_ctl.reset()
+            self.rate_ctl.reset()
+            self.pos_ctl.pos_sp = sp.position.copy()
+            self.land_det.update(t, True, 0.0, self.hover_thrust, est, p, False)
+            return
+        att_sp = self.pos_ctl.update(est, sp, p, dt, est.yaw, max_up=max_up)
+        self.yaw_sp = math.atan2(att_sp.R[1, 0], att_sp.R[0, 0])
+        yaw_lim = p["MPC_YAWRAUTO_MAX"]
+        rates_sp = self.att_ctl.update(est.R, att_sp, p, yaw_lim)
+        torque = self.rate_ctl.update(est.rates_frd, rates_sp, p, dt, self.land_det.landed)
+        u = self.mixer.mix(torque, att_sp.thrust)
+        if self.failures.get(UNIT_MOTOR, F_OK) == F_OFF:
+            inst = int(self._stuck.get(UNIT_MOTOR, 0))
+            if inst == 0:
+                u[:] = 0.0
+            elif 1 <= inst <= 4:
+                u[inst - 1] = 0.0
+        if not np.all(np.isfinite(u)):
+            u = np.zeros(4)
+        self.motor_cmd = u
+        self.thrust = att_sp.thrust
+        self.land_det.update(t, True, att_sp.thrust, self.hover_thrust, est, p, True)
+
+    def _wants_takeoff(self, sp: Setpoint, est: Estimate) -> bool:
+        z = float(est.position_ned[2])
+        if math.isfinite(float(sp.position[2])) and float(sp.position[2]) < z - 0.3:
+            return True
+        if math.isfinite(float(sp.velocity[2])) and float(sp.velocity[2]) < -0.2:
+            return True
+        return math.isfinite(float(sp.acceleration[2])) and float(sp.acceleration[2]) < -0.5
+
+    def _on_mode_change(self, mode: str) -> None:
+        self._mode_seen = mode
+        est = self.est.out
+        self._hold_pos = est.position_ned.copy()
+        self._hold_yaw = est.yaw
+        self._rtl_phase = 0
+
+    def _hold(self) -> tuple[np.ndarray, float]:
+        if self._hold_pos is None:
+            self._hold_pos = self.est.out.position_ned.copy()
+            self._hold_yaw = self.est.out.yaw
+        return self._hold_pos, self._hold_yaw
+
+    def _mode_setpoint(self, t: int) -> tuple[Setpoint, float | None]:
+        mode = self.commander.mode
+        p = self.params
+        est = self.est.out
+        hold, hyaw = self._hold()
+        sp = Setpoint(yaw=hyaw)
+        if mode in ("AUTO.LOITER", "POSCTL"):
+            sp.position = hold.copy()
+            return sp, None
+        if mode == "ALTCTL":
+            sp.position = np.array([math.nan, math.nan, hold[2]])
+            return sp, None
+        if mode == "AUTO.TAKEOFF":
+            target_d = self._takeoff_target_d()
+            sp.position = np.array([hold[0], hold[1], target_d])
+            if abs(float(est.position_ned[2]) - target_d) < 0.2 and not self.land_det.landed:
+                self._emit(t, "Takeoff complete", SEV_INFO)
+                self.commander._set_mode(t, "AUTO.LOITER", "takeoff complete")
+                self._on_mode_change("AUTO.LOITER")
+                self._hold_pos = np.array([hold[0], hold[1], target_d])
+            return sp, p["MPC_TKO_SPEED"]
+        if mode == "AUTO.LAND":
+            if self.health.local_position_ok:
+                sp.position = np.array([hold[0], hold[1], math.nan])
+            sp.velocity = np.array([math.nan, math.nan, p["MPC_LAND_SPEED"]])
+            return sp, None
+        if mode == "AUTO.RTL":
+            return self._rtl_setpoint(t, sp), None
+        if mode == "OFFBOARD" and self.offboard_sp is not None:
+            o = self.offboard_sp
+            out = Setpoint(o.position.copy(), o.velocity.copy(), o.acceleration.copy(), o.yaw, o.yawspeed)
+            if not math.isfinite(out.yaw) and not math.isfinite(out.yawspeed):
+                out.yaw = hyaw
+            elif math.isfinite(out.yawspeed) and not math.isfinite(out.yaw):
+                self._hold_yaw = frames.wrap_pi(est.yaw)
+            return out, None
+        sp.position = hold.copy()
+        return sp, None
+
+    def _takeoff_target_d(self) -> float:
+        alt = self.commander.takeoff_alt_amsl
+        home_d = self.home_ned[2]
+        min_alt = self.cfg.home_alt_m - home_d + self.params["MIS_TAKEOFF_ALT"]
+        if alt is None or not math.isfinite(alt):
+            alt = min_alt
+        return self.cfg.home_alt_m - alt
+
+    def _rtl_setpoint(self, t: int, sp: Setpoint) -> Setpoint:
+        est = self.est.out
+        hn, he, hd = self.home_ned
+        ret_d = min(float(est.position_ned[2]), hd - self.params["RTL_RETURN_ALT"])
+        if self._rtl_phase == 0:
+            sp.position = np.array([est.position_ned[0], est.position_ned[1], ret_d])
+            self._hold_pos = sp.position.copy()
+            self._rtl_phase = 1
+        elif self._rtl_phase == 1:
+            assert self._hold_pos is not None
+            sp.position = self._hold_pos.copy()
+            if abs(float(est.position_ned[2]) - float(self._hold_pos[2])) < 0.5:
+                self._hold_pos = np.array([hn, he, float(self._hold_pos[2])])
+                self._rtl_phase = 2
+        elif self._rtl_phase == 2:
+            assert self._hold_pos is not None
+            sp.position = self._hold_pos.copy()
+            if float(np.linalg.norm(est.position_ned[0:2] - np.array([hn, he]))) < 1.0:
+                self._rtl_phase = 3
+        else:
+            sp.position = np.array([hn, he, math.nan])
+            sp.velocity = np.array([math.nan, math.nan, self.params["MPC_LAND_SPEED"]])
+        return sp
+
+    # ------------------------------------------------------------------ events / out
+    def _emit(self, t: int, text: str, severity: int = SEV_INFO) -> None:
+        self.events.append((t, text))
+        msg = M.MAVLink_statustext_message(severity, text.encode()[:50])
+        for link in self.links.values():
+            link.send(msg)
+
+    def _record_out(self, buf: bytes) -> None:
+        if self.tlog is not None:
+            self.tlog.write(self.time_ns, buf)
+
+    def _send_telemetry(self, t: int) -> None:
+        if self.failures.get(UNIT_MAVLINK, F_OK) == F_OFF:
+            return  # MAVLINK_SIGNAL failure: the vehicle goes silent (commands are still acked)
+        cache: dict[str, MAVLink_message] = {}
+        for name, link in self.links.items():
+            for msg_name in self.schedules[name].due(t):
+                msg = cache.get(msg_name)
+                if msg is None:
+                    builder = tm.BUILDERS.get(msg_name)
+                    if builder is None:
+                        continue
+                    msg = builder(self)
+                    cache[msg_name] = msg
+                link.send(msg)
+
+    def close(self) -> None:
+        for link in self.links.values():
+            link.close()
+        if self.tlog is not None:
+            self.tlog.close()
+
+    # ------------------------------------------------------------------ input
+    def service_links(self, names: list[str] | None = None) -> list[MAVLink_message]:
+        """Read and handle all pending input on ``names`` (all links when None), now."""
+        out: list[MAVLink_message] = []
+        for name in names if names is not None else list(self.links):
+            link = self.links.get(name)
+            if link is None:
+                continue
+            for data, _new in link.receive():
+                try:
+                    msgs = link.mav.parse_buffer(data) or []
+                except Exception:  # pymavlink should not raise with robust parsing; never crash
+                    self.counters["parse_errors"] += 1
+                    link.mav.buf = bytearray()
+                    link.mav.buf_index = 0
+                    continue
+                for msg in msgs:
+                    if self._accept(link, msg):
+                        out.append(msg)
+        return out
+
+    def _accept(self, link: UdpLink, msg: MAVLink_message) -> bool:
+        c = self.counters
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            reason = str(getattr(msg, "reason", ""))
+            data = bytes(getattr(msg, "data", b""))
+            if "signature" in reason.lower():
+                signed = len(data) > 2 and data[0] == 0xFD and bool(data[2] & 0x01)
+                c["rejected_bad_signature" if signed else "rejected_unsigned"] += 1
+            elif "CRC" in reason:
+                c["bad_crc"] += 1
+            else:
+                c["bad_data"] += 1
+            return False
+        if mtype == "UNKNOWN" or msg.get_msgId() < 0:
+            c["unknown_id"] += 1
+            return False
+        c["messages_received"] += 1
+        if self.tlog is not None:
+            self.tlog.write(self.time_ns, bytes(msg.get_msgbuf()))
+        if self.failures.get(UNIT_MAVLINK, F_OK) == F_OFF and not (
+            mtype in ("COMMAND_LONG", "COMMAND_INT") and int(getattr(msg, "command", 0)) == M.MAV_CMD_INJECT_FAILURE
+        ):
+            return True  # the link is "lost": the message is seen but has no effect
+        ts = getattr(msg, "target_system", None)
+        if ts is not None and ts not in (0, self.cfg.system_id):
+            c["other_target"] += 1
+            return True
+        try:
+            self._handle(link, msg, mtype)
+        except (ValueError, TypeError, OverflowError, struct.error):
+            c["invalid_fields"] += 1
+        return True
+
+    def _handle(self, link: UdpLink, msg: MAVLink_message, mtype: str) -> None:
+        if mtype in ("COMMAND_LONG", "COMMAND_INT"):
+            self._handle_command(link, msg, mtype == "COMMAND_INT")
+        elif mtype == "SET_POSITION_TARGET_LOCAL_NED":
+            self._handle_setpoint(msg)
+        elif mtype == "PARAM_REQUEST_LIST":
+            for i, name in enumerate(self.params):
+                link.send(self._param_value(name, i))
+        elif mtype == "PARAM_REQUEST_READ":
+            self._handle_param_read(link, msg)
+        elif mtype == "PARAM_SET":
+            self._handle_param_set(link, msg)
+        elif mtype == "TIMESYNC":
+            if int(msg.tc1) == 0:
+                link.send(M.MAVLink_timesync_message(self.time_ns, int(msg.ts1)))
+        elif mtype in ("HEARTBEAT", "NAMED_VALUE_FLOAT", "STATUSTEXT", "SYSTEM_TIME", "PING", "MANUAL_CONTROL"):
+            pass  # seen; nothing to do (no RC input is modelled)
+        else:
+            self.counters["unsupported_messages"] += 1
+
+    # --- parameters
+    def _param_value(self, name: str, index: int | None = None) -> MAVLink_message:
+        spec = SPEC_BY_NAME[name]
+        idx = self.params.index(name) if index is None else index
+        return M.MAVLink_param_value_message(
+            name.encode(), tm.param_wire_value(self.params[name], spec.type), spec.type, len(self.params), idx
+        )
+
+    def _handle_param_read(self, link: UdpLink, msg: MAVLink_message) -> None:
+        idx = int(msg.param_index)
+        if idx >= 0:
+            if idx >= len(self.params):
+                self.counters["invalid_fields"] += 1
+                return
+            link.send(self._param_value(self.params.name_at(idx), idx))
+            return
+        name = _param_name(msg.param_id)
+        if name not in SPEC_BY_NAME:
+            self.counters["invalid_fields"] += 1
+            return
+        link.send(self._param_value(name))
+
+    def _handle_param_set(self, link: UdpLink, msg: MAVLink_message) -> None:
+        name = _param_name(msg.param_id)
+        spec = SPEC_BY_NAME.get(name)
+        if spec is None:
+            self.counters["invalid_fields"] += 1
+            self._emit(self.time_ns, f"Param set refused: unknown {name[:16]}", SEV_WARNING)
+            return
+        try:
+            value = tm.param_from_wire(float(msg.param_value), int(msg.param_type))
+            self.params.set(name, value, int(msg.param_type))
+        except ParamError as exc:
+            self.counters["invalid_fields"] += 1
+            self._emit(self.time_ns, f"Param refused: {exc}"[:50], SEV_WARNING)
+        link.send(self._param_value(name))  # PX4 answers with the (possibly unchanged) value
+
+    # --- offboard setpoints
+    def _handle_setpoint(self, msg: MAVLink_message) -> None:
+        mask = int(msg.type_mask)
+        frame = int(msg.coordinate_frame)
+        if frame not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
+            self.counters["invalid_fields"] += 1
+            return
+        if mask & M.POSITION_TARGET_TYPEMASK_FORCE_SET:
+            self.counters["unsupported_messages"] += 1
+            return
+
+        def pick(vals: tuple[float, float, float], bits: tuple[int, int, int]) -> np.ndarray:
+            return np.array([float(v) if not (mask & b) else math.nan for v, b in zip(vals, bits, strict=True)])
+
+        pos = pick((msg.x, msg.y, msg.z), (1, 2, 4))
+        vel = pick((msg.vx, msg.vy, msg.vz), (8, 16, 32))
+        acc = pick((msg.afx, msg.afy, msg.afz), (64, 128, 256))
+        yaw = float(msg.yaw) if not (mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE) else math.nan
+        yawrate = float(msg.yaw_rate) if not (mask & M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE) else math.nan
+        # Every field that is used must be finite, and in a sane range (PX4 drops such input).
+        for arr, lim in ((pos, 1e5), (vel, 1e3), (acc, 1e3)):
+            used = ~np.isnan(arr)
+            if np.any(np.isinf(arr)) or np.any(np.abs(arr[used]) > lim):
+                self.counters["invalid_fields"] += 1
+                return
+        if (mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE) == 0 and not (math.isfinite(yaw) and abs(yaw) <= 10.0):
+            self.counters["invalid_fields"] += 1
+            return
+        if (mask & M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE) == 0 and not (math.isfinite(yawrate) and abs(yawrate) <= 50.0):
+            self.counters["invalid_fields"] += 1
+            return
+        if np.all(np.isnan(pos)) and np.all(np.isnan(vel)) and np.all(np.isnan(acc)):
+            self.counters["invalid_fields"] += 1
+            return
+        est = self.est.out
+        if frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
+            cy, sy = math.cos(est.yaw), math.sin(est.yaw)
+            rot = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+            pos = np.where(np.isnan(pos), math.nan, rot @ np.nan_to_num(pos, nan=0.0))
+            vel = np.where(np.isnan(vel), math.nan, rot @ np.nan_to_num(vel, nan=0.0))
+            acc = np.where(np.isnan(acc), math.nan, rot @ np.nan_to_num(acc, nan=0.0))
+        if frame in (M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
+            pos = pos + est.position_ned  # NaN stays NaN
+        if math.isfinite(yaw):
+            yaw = frames.wrap_pi(yaw)
+        self.offboard_sp = Setpoint(pos, vel, acc, yaw, yawrate)
+        if not np.all(np.isnan(pos)):
+            self.offboard_kind = "position"
+        elif not np.all(np.isnan(vel)):
+            self.offboard_kind = "velocity"
+        else:
+            self.offboard_kind = "acceleration"
+        self.offboard_last_ns = self.time_ns
+        self.health = self._health(self.time_ns)
+
+    # --- commands
+    def _ack(self, link: UdpLink, msg: MAVLink_message, result: int) -> None:
+        link.send(
+            M.MAVLink_command_ack_message(
+                int(msg.command), result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+            )
+        )
+
+    def _handle_command(self, link: UdpLink, msg: MAVLink_message, is_int: bool) -> None:
+        tc = int(getattr(msg, "target_component", 0))
+        if tc not in (0, self.cfg.component_id):
+            self.counters["other_target"] += 1
+            return
+        cmd = int(msg.command)
+        p = [float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4)]
+        p7 = float(msg.z) if is_int else float(msg.param7)
+        t = self.time_ns
+        self.health = self._health(t)
+        h = self.health
+        cm = self.commander
+        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            if not math.isfinite(p[0]) or p[0] not in (0.0, 1.0):
+                self._ack(link, msg, DENIED)
+                self.counters["invalid_fields"] += 1
+                return
+            force = p[1] == FORCE_MAGIC
+            if p[0] == 1.0:
+                was = cm.armed
+                res = cm.arm(t, h, force)
+                if res == ACCEPTED and not was:
+                    self._set_home()
+            else:
+                res = cm.disarm(t, self.land_det.landed, force)
+            self._ack(link, msg, res)
+        elif cmd == M.MAV_CMD_NAV_TAKEOFF:
+            alt = p7
+            if is_int and int(msg.frame) in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+                alt = self.cfg.home_alt_m - self.home_ned[2] + p7 if math.isfinite(p7) else math.nan
+            if math.isfinite(alt):
+                min_amsl = self.cfg.home_alt_m - self.home_ned[2] + self.params["MIS_TAKEOFF_ALT"]
+                if alt < min_amsl:
+                    if alt < min_amsl - 0.1:
+                        self._emit(t, f"Using minimum takeoff altitude: {self.params['MIS_TAKEOFF_ALT']:.2f} m", SEV_WARNING)
+                    alt = min_amsl
+            self._ack(link, msg, cm.takeoff(t, h, alt))
+        elif cmd == M.MAV_CMD_NAV_LAND:
+            self._ack(link, msg, cm.land(t, h))
+        elif cmd == M.MAV_CMD_NAV_LOITER_UNLIM:
+            self._ack(link, msg, cm.request_mode(t, "AUTO.LOITER", h))
+        elif cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self._ack(link, msg, cm.request_mode(t, "AUTO.RTL", h))
+        elif cmd == M.MAV_CMD_DO_SET_MODE:
+            self._ack(link, msg, self._set_mode_cmd(t, p, h))
+        elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            name = tm.ID_TO_NAME.get(int(p[0])) if math.isfinite(p[0]) else None
+            if name is None or not math.isfinite(p[1]) or name == "AUTOPILOT_VERSION":
+                self._ack(link, msg, UNSUPPORTED if name is None else DENIED)
+                return
+            self.schedules[link.name].set_interval_us(name, p[1], t)
+            self._ack(link, msg, ACCEPTED)
+        elif cmd in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+            mid = M.MAVLINK_MSG_ID_AUTOPILOT_VERSION if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES else p[0]
+            name = tm.ID_TO_NAME.get(int(mid)) if math.isfinite(mid) else None
+            if name is None:
+                self._ack(link, msg, UNSUPPORTED)
+                return
+            self._ack(link, msg, ACCEPTED)
+            link.send(tm.BUILDERS[name](self))
+        elif cmd == M.MAV_CMD_INJECT_FAILURE:
+            self._ack(link, msg, self._inject_failure(t, p))
+        else:
+            self.counters["unsupported_commands"] += 1
+            self._ack(link, msg, UNSUPPORTED)
+
+    def _set_mode_cmd(self, t: int, p: list[float], h: Health) -> int:
+        if not all(math.isfinite(v) for v in p[0:3]):
+            self.counters["invalid_fields"] += 1
+            return DENIED
+        base = int(p[0])
+        if not base & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            self._emit(t, "Mode change denied: only custom (PX4) modes", SEV_WARNING)
+            return DENIED
+        name = mode_from_ids(int(p[1]), int(p[2]))
+        if name is None:
+            self._emit(t, f"Mode change denied: unknown mode {int(p[1])}/{int(p[2])}", SEV_WARNING)
+            return DENIED
+        res = self.commander.request_mode(t, name, h)
+        if res == ACCEPTED and name == "AUTO.TAKEOFF":
+            self.commander.takeoff_alt_amsl = None
+        return res
+
+    def _set_home(self) -> None:
+        p = self.est.out.position_ned
+        self.home_ned = (float(p[0]), float(p[1]), float(p[2]))
+
+    def _inject_failure(self, t: int, p: list[float]) -> int:
+        if self.params["SYS_FAILURE_EN"] != 1:
+            self._emit(t, "Failure injection disabled (SYS_FAILURE_EN)", SEV_WARNING)
+            return DENIED
+        if not all(math.isfinite(v) for v in p[0:2]):
+            self.counters["invalid_fields"] += 1
+            return DENIED
+        unit, ftype = int(p[0]), int(p[1])
+        inst = p[2] if math.isfinite(p[2]) else 0.0
+        handler = self._failure_handlers.get(unit)
+        if handler is not None:
+            try:
+                ok = bool(handler(unit, ftype, inst))
+            except Exception as exc:  # a handler bug must not take the autopilot down
+                self._emit(t, f"Failure injection unit {unit} failed: {exc}"[:50], SEV_CRITICAL)
+                return FAILED
+            if ok:
+                self._emit(t, f"Failure injected: unit {unit} type {ftype}", SEV_WARNING)
+            return ACCEPTED if ok else UNSUPPORTED
+        supported = {
+            UNIT_GYRO: (F_OK, F_OFF, F_STUCK, F_GARBAGE),
+            UNIT_ACCEL: (F_OK, F_OFF, F_STUCK, F_GARBAGE),
+            UNIT_MAG: (F_OK, F_OFF, F_STUCK, F_GARBAGE),
+            UNIT_BARO: (F_OK, F_OFF, F_STUCK, F_GARBAGE),
+            UNIT_GPS: (F_OK, F_OFF, F_STUCK, F_GARBAGE),
+            UNIT_MOTOR: (F_OK, F_OFF),
+            UNIT_MAVLINK: (F_OK, F_OFF),
+        }
+        if unit not in supported or ftype not in supported[unit]:
+            self._emit(t, f"Failure unit {unit} type {ftype} unsupported", SEV_WARNING)
+            return UNSUPPORTED
+        if ftype == F_OK:
+            self.failures.pop(unit, None)
+            self._emit(t, f"Failure cleared: unit {unit}", SEV_INFO)
+        else:
+            self.failures[unit] = ftype
+            if unit == UNIT_MOTOR:
+                self._stuck[UNIT_MOTOR] = inst
+            self._emit(t, f"Failure injected: unit {unit} type {ftype}", SEV_WARNING)
+        return ACCEPTED
+
+
+def _param_name(raw: Any) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", errors="replace")
+    return str(raw).split("\x00", 1)[0][:16]
+

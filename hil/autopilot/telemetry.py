@@ -1,0 +1,383 @@
+"""Telemetry streams: PX4's default rates per link mode and the message builders.
+
+Rates follow PX4's ``src/modules/mavlink/mavlink_main.cpp`` (``configure_streams_to_default``):
+MAVLINK_MODE_ONBOARD streams ATTITUDE at 100 Hz, ATTITUDE_QUATERNION 50, GLOBAL_POSITION_INT
+50, LOCAL_POSITION_NED 30, ALTITUDE 10, POSITION_TARGET_LOCAL_NED 10, EXTENDED_SYS_STATE 5,
+ESTIMATOR_STATUS 1, SYSTEM_TIME 1, HOME_POSITION 0.5, BATTERY_STATUS 0.5; HEARTBEAT is
+sent at 1 Hz on every link.  The emulator's onboard default for ATTITUDE is 50 Hz, not
+100 (CPU: encoding in Python at 100 Hz costs more than the runner can afford at >= 10x real
+time; raise it with ``AutopilotConfig.stream_rates_hz`` or MAV_CMD_SET_MESSAGE_INTERVAL).
+MAVLINK_MODE_NORMAL (the GCS link) uses PX4's lower rates.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20.common import MAVLink_message
+
+from hil.autopilot.modes import MainMode, encode_custom_mode
+
+if TYPE_CHECKING:
+    from hil.autopilot.autopilot import Autopilot
+
+M = mavlink
+
+ONBOARD_RATES_HZ: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "ATTITUDE": 50.0,  # PX4: 100 (see module docstring)
+    "ATTITUDE_QUATERNION": 50.0,
+    "GLOBAL_POSITION_INT": 50.0,
+    "LOCAL_POSITION_NED": 30.0,
+    "ALTITUDE": 10.0,
+    "POSITION_TARGET_LOCAL_NED": 10.0,
+    "EXTENDED_SYS_STATE": 5.0,
+    "SYS_STATUS": 5.0,
+    "ESTIMATOR_STATUS": 1.0,
+    "SYSTEM_TIME": 1.0,
+    "HOME_POSITION": 0.5,
+    "BATTERY_STATUS": 0.5,
+}
+
+NORMAL_RATES_HZ: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "ATTITUDE": 15.0,
+    "ATTITUDE_QUATERNION": 0.0,
+    "GLOBAL_POSITION_INT": 5.0,
+    "LOCAL_POSITION_NED": 1.0,
+    "ALTITUDE": 1.0,
+    "POSITION_TARGET_LOCAL_NED": 1.5,
+    "EXTENDED_SYS_STATE": 1.0,
+    "SYS_STATUS": 1.0,
+    "ESTIMATOR_STATUS": 0.5,
+    "SYSTEM_TIME": 1.0,
+    "HOME_POSITION": 0.5,
+    "BATTERY_STATUS": 0.5,
+}
+
+# Fixed epoch for SYSTEM_TIME.time_unix_usec (2026-01-01T00:00:00Z) + sim time: deterministic.
+SIM_EPOCH_UNIX_US = 1_767_225_600_000_000
+EARTH_RADIUS_M = 6_371_000.0
+
+SENSOR_GYRO = M.MAV_SYS_STATUS_SENSOR_3D_GYRO
+SENSOR_ACCEL = M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+SENSOR_MAG = M.MAV_SYS_STATUS_SENSOR_3D_MAG
+SENSOR_BARO = M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+SENSOR_GPS = M.MAV_SYS_STATUS_SENSOR_GPS
+CONTROL_BITS = (
+    M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+    | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+)
+SENSOR_AHRS = M.MAV_SYS_STATUS_AHRS
+SENSOR_PREARM = M.MAV_SYS_STATUS_PREARM_CHECK
+
+PX4_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255  # "v1.14.0", FIRMWARE_VERSION_TYPE_OFFICIAL
+
+
+def ned_to_geodetic(n: float, e: float, d: float, lat0: float, lon0: float, alt0: float) -> tuple[float, float, float]:
+    """Local NED -> (lat deg, lon deg, alt AMSL m), equirectangular about the home point.
+
+    PX4 uses an azimuthal-equidistant projection; for the few hundred metres a flight
+    covers the two agree to well below a millimetre.
+    """
+    lat = lat0 + math.degrees(n / EARTH_RADIUS_M)
+    lon = lon0 + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
+    return lat, lon, alt0 - d
+
+
+def rot_to_quat_wxyz(R: np.ndarray) -> list[float]:
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr > 0:
+        s = math.sqrt(tr + 1.0) * 2
+        w, x, y, z = 0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2
+        w, x, y, z = (R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s
+    elif R[1, 1] > R[2, 2]:
+        s = math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2
+        w, x, y, z = (R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s
+    else:
+        s = math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2
+        w, x, y, z = (R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s
+    if w < 0:
+        w, x, y, z = -w, -x, -y, -z
+    return [float(w), float(x), float(y), float(z)]
+
+
+def param_wire_value(value: float, param_type: int) -> float:
+    """PX4's byte-wise parameter encoding: an INT32's bits are sent in the float field."""
+    if param_type == M.MAV_PARAM_TYPE_INT32:
+        return float(struct.unpack("<f", struct.pack("<i", int(value)))[0])
+    return float(value)
+
+
+def param_from_wire(wire: float, param_type: int) -> float:
+    if param_type == M.MAV_PARAM_TYPE_INT32:
+        return float(struct.unpack("<i", struct.pack("<f", wire))[0])
+    return float(wire)
+
+
+# ---------------------------------------------------------------------------------------
+# builders: each takes the autopilot and returns one message for the current sim time
+# ---------------------------------------------------------------------------------------
+
+
+def heartbeat(ap: Autopilot) -> MAVLink_message:
+    cm = ap.commander
+    main = (encode_custom_mode(cm.mode) >> 16) & 0xFF
+    base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if cm.armed:
+        base |= M.MAV_MODE_FLAG_SAFETY_ARMED
+    if main in (MainMode.POSCTL, MainMode.ALTCTL):
+        base |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+    elif main in (MainMode.AUTO, MainMode.OFFBOARD):
+        base |= M.MAV_MODE_FLAG_AUTO_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+    if cm.terminated:
+        status = M.MAV_STATE_FLIGHT_TERMINATION
+    elif cm.failsafe and cm.armed:
+        status = M.MAV_STATE_CRITICAL
+    elif cm.armed:
+        status = M.MAV_STATE_ACTIVE
+    elif ap.time_ns < 1_000_000_000:
+        status = M.MAV_STATE_BOOT
+    else:
+        status = M.MAV_STATE_STANDBY
+    return M.MAVLink_heartbeat_message(
+        M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base, encode_custom_mode(cm.mode), status, 3
+    )
+
+
+def attitude(ap: Autopilot) -> MAVLink_message:
+    e = ap.estimate
+    r = e.rates_frd
+    return M.MAVLink_attitude_message(ap.time_boot_ms, e.roll, e.pitch, e.yaw, float(r[0]), float(r[1]), float(r[2]))
+
+
+def attitude_quaternion(ap: Autopilot) -> MAVLink_message:
+    e = ap.estimate
+    q = rot_to_quat_wxyz(e.R)
+    r = e.rates_frd
+    return M.MAVLink_attitude_quaternion_message(
+        ap.time_boot_ms, q[0], q[1], q[2], q[3], float(r[0]), float(r[1]), float(r[2]), [0.0, 0.0, 0.0, 0.0]
+    )
+
+
+def local_position_ned(ap: Autopilot) -> MAVLink_message:
+    p, v = ap.estimate.position_ned, ap.estimate.velocity_ned
+    return M.MAVLink_local_position_ned_message(
+        ap.time_boot_ms, float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]), float(v[2])
+    )
+
+
+def global_position_int(ap: Autopilot) -> MAVLink_message:
+    p, v = ap.estimate.position_ned, ap.estimate.velocity_ned
+    c = ap.cfg
+    lat, lon, alt = ned_to_geodetic(float(p[0]), float(p[1]), float(p[2]), c.home_lat_deg, c.home_lon_deg, c.home_alt_m)
+    rel = ap.home_ned[2] - float(p[2])
+    hdg = int(round(math.degrees(ap.estimate.yaw) % 360.0 * 100)) % 36000
+    return M.MAVLink_global_position_int_message(
+        ap.time_boot_ms,
+        int(round(lat * 1e7)),
+        int(round(lon * 1e7)),
+        int(round(alt * 1000)),
+        int(round(rel * 1000)),
+        _i16(v[0] * 100),
+        _i16(v[1] * 100),
+        _i16(v[2] * 100),
+        hdg,
+    )
+
+
+def altitude(ap: Autopilot) -> MAVLink_message:
+    d = float(ap.estimate.position_ned[2])
+    amsl = ap.cfg.home_alt_m - d
+    return M.MAVLink_altitude_message(
+        ap.time_ns // 1000, amsl, amsl, -d, ap.home_ned[2] - d, math.nan, math.nan
+    )
+
+
+def extended_sys_state(ap: Autopilot) -> MAVLink_message:
+    if ap.landed:
+        ls = M.MAV_LANDED_STATE_ON_GROUND
+    elif ap.mode == "AUTO.TAKEOFF":
+        ls = M.MAV_LANDED_STATE_TAKEOFF
+    elif ap.mode == "AUTO.LAND":
+        ls = M.MAV_LANDED_STATE_LANDING
+    else:
+        ls = M.MAV_LANDED_STATE_IN_AIR
+    return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, ls)
+
+
+def sys_status(ap: Autopilot) -> MAVLink_message:
+    t = ap.time_ns
+    est = ap.est
+    present = SENSOR_GYRO | SENSOR_ACCEL | SENSOR_MAG | SENSOR_BARO | SENSOR_GPS | CONTROL_BITS | SENSOR_AHRS | SENSOR_PREARM
+    enabled = present
+    health = CONTROL_BITS
+    if est.imu_ok(t) and ap.failures.get(0, 0) == 0:
+        health |= SENSOR_GYRO
+    if est.imu_ok(t) and ap.failures.get(1, 0) == 0:
+        health |= SENSOR_ACCEL
+    if ap.failures.get(2, 0) == 0:
+        health |= SENSOR_MAG
+    if est.baro_ok(t):
+        health |= SENSOR_BARO
+    if est.gps_ok(t):
+        health |= SENSOR_GPS
+    if est.converged(t):
+        health |= SENSOR_AHRS
+    if ap.commander.preflight_failure(ap.health) is None:
+        health |= SENSOR_PREARM
+    c = ap.counters
+    return M.MAVLink_sys_status_message(
+        present, enabled, health, 0, 16800, -1, 100, 0,
+        min(65535, c["bad_crc"] + c["bad_data"]), 0, 0, 0, 0,
+    )
+
+
+def estimator_status(ap: Autopilot) -> MAVLink_message:
+    t = ap.time_ns
+    est = ap.est
+    flags = 0
+    if est.attitude_ok(t):
+        flags |= M.ESTIMATOR_ATTITUDE
+    if est.velocity_valid(t):
+        flags |= M.ESTIMATOR_VELOCITY_HORIZ | M.ESTIMATOR_VELOCITY_VERT
+    if est.local_position_valid(t):
+        flags |= M.ESTIMATOR_POS_HORIZ_REL | M.ESTIMATOR_POS_HORIZ_ABS | M.ESTIMATOR_PRED_POS_HORIZ_REL | M.ESTIMATOR_PRED_POS_HORIZ_ABS
+    if est.altitude_valid(t):
+        flags |= M.ESTIMATOR_POS_VERT_ABS
+    if not est.gps_ok(t):
+        flags |= M.ESTIMATOR_GPS_GLITCH
+    var = est.variances()
+    return M.MAVLink_estimator_status_message(
+        t // 1000, flags, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+        float(math.sqrt(max(var[0], var[1]))), float(math.sqrt(var[2])),
+    )
+
+
+def system_time(ap: Autopilot) -> MAVLink_message:
+    return M.MAVLink_system_time_message(SIM_EPOCH_UNIX_US + ap.time_ns // 1000, ap.time_boot_ms)
+
+
+def home_position(ap: Autopilot) -> MAVLink_message:
+    c = ap.cfg
+    n, e, d = ap.home_ned
+    lat, lon, alt = ned_to_geodetic(n, e, d, c.home_lat_deg, c.home_lon_deg, c.home_alt_m)
+    return M.MAVLink_home_position_message(
+        int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+        n, e, d, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, ap.time_ns // 1000,
+    )
+
+
+def battery_status(ap: Autopilot) -> MAVLink_message:
+    # No battery model: a full 4S pack, reported as such (documented).
+    cells = [4200, 4200, 4200, 4200] + [65535] * 6
+    return M.MAVLink_battery_status_message(
+        0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, cells, -1, -1, -1, 100
+    )
+
+
+def position_target_local_ned(ap: Autopilot) -> MAVLink_message:
+    pc = ap.pos_ctl
+    p, v, a = pc.pos_sp, pc.vel_sp, pc.acc_sp
+    mask = 0
+    for i, bit in enumerate((1, 2, 4)):
+        if not math.isfinite(float(p[i])):
+            mask |= bit
+    for i, bit in enumerate((8, 16, 32)):
+        if not math.isfinite(float(v[i])):
+            mask |= bit
+    return M.MAVLink_position_target_local_ned_message(
+        ap.time_boot_ms, M.MAV_FRAME_LOCAL_NED, mask,
+        float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]), float(v[2]),
+        float(a[0]), float(a[1]), float(a[2]), float(ap.yaw_sp), 0.0,
+    )
+
+
+def autopilot_version(ap: Autopilot) -> MAVLink_message:
+    caps = (
+        M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+        | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+        | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+        | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
+    )
+    return M.MAVLink_autopilot_version_message(
+        caps, PX4_VERSION, PX4_VERSION, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, ap.cfg.system_id
+    )
+
+
+def _i16(v: float) -> int:
+    if not math.isfinite(v):
+        return 0
+    return int(max(-32768, min(32767, round(v))))
+
+
+BUILDERS: dict[str, Callable[[Autopilot], MAVLink_message]] = {
+    "HEARTBEAT": heartbeat,
+    "ATTITUDE": attitude,
+    "ATTITUDE_QUATERNION": attitude_quaternion,
+    "LOCAL_POSITION_NED": local_position_ned,
+    "GLOBAL_POSITION_INT": global_position_int,
+    "ALTITUDE": altitude,
+    "EXTENDED_SYS_STATE": extended_sys_state,
+    "SYS_STATUS": sys_status,
+    "ESTIMATOR_STATUS": estimator_status,
+    "SYSTEM_TIME": system_time,
+    "HOME_POSITION": home_position,
+    "BATTERY_STATUS": battery_status,
+    "POSITION_TARGET_LOCAL_NED": position_target_local_ned,
+    "AUTOPILOT_VERSION": autopilot_version,
+}
+
+# message id -> name, for SET_MESSAGE_INTERVAL / REQUEST_MESSAGE
+ID_TO_NAME: dict[int, str] = {getattr(M, f"MAVLINK_MSG_ID_{name}"): name for name in BUILDERS}
+
+
+class StreamSchedule:
+    """Per-link stream intervals in sim nanoseconds and the next due time of each."""
+
+    def __init__(self, rates_hz: dict[str, float]) -> None:
+        self.default_rates = dict(rates_hz)
+        self.interval_ns: dict[str, int] = {}
+        self.next_ns: dict[str, int] = {}
+        for name, hz in rates_hz.items():
+            self.set_rate(name, hz, 0)
+
+    def set_rate(self, name: str, hz: float, now_ns: int) -> None:
+        if hz <= 0:
+            self.interval_ns.pop(name, None)
+            self.next_ns.pop(name, None)
+            return
+        self.interval_ns[name] = max(1, int(round(1e9 / hz)))
+        self.next_ns[name] = now_ns
+
+    def set_interval_us(self, name: str, interval_us: float, now_ns: int) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, > 0 microseconds."""
+        if interval_us < 0:
+            self.set_rate(name, 0.0, now_ns)
+        elif interval_us == 0:
+            self.set_rate(name, self.default_rates.get(name, 0.0), now_ns)
+        else:
+            self.set_rate(name, 1e6 / interval_us, now_ns)
+
+    def due(self, now_ns: int) -> list[str]:
+        out = []
+        for name, t in self.next_ns.items():
+            if now_ns >= t:
+                out.append(name)
+                iv = self.interval_ns[name]
+                nt = t + iv
+                self.next_ns[name] = nt if nt > now_ns else now_ns + iv
+        return out
