@@ -76,18 +76,24 @@ def superpixel_set(
     v_rad: NDArray[np.floating],
     max_depth_m: float,
 ) -> SuperpixelSet:
-    """Per-superpixel median depth (NaN/invalid count as ``max_depth_m``) and mean bearings."""
-    from avoidance.superpixels import group_percentiles
+    """Per-superpixel representative depth and mean bearings on the labels' grid.
 
-    d = np.where(np.isfinite(depth_m) & (depth_m > 0), np.minimum(depth_m, max_depth_m), max_depth_m)
+    Representative depth = the superpixel's mean depth (NaN/invalid count as ``max_depth_m``);
+    maps at another resolution are sampled onto the labels' grid.
+    """
+    from avoidance.superpixels import to_grid
+
+    shape = (labels.shape[0], labels.shape[1])
+    dg = to_grid(depth_m, shape)
+    d = np.where(np.isfinite(dg) & (dg > 0), np.minimum(dg, max_depth_m), max_depth_m).astype(np.float64)
     lab = labels.ravel()
     cnt = np.bincount(lab, minlength=n_labels).astype(np.float64)
-    _c, (med,) = group_percentiles(labels, d, np.ones(labels.shape, dtype=bool), n_labels, (0.5,))
-    su = np.bincount(lab, weights=u_rad.ravel().astype(np.float64), minlength=n_labels)
-    sv = np.bincount(lab, weights=v_rad.ravel().astype(np.float64), minlength=n_labels)
+    sd = np.bincount(lab, weights=d.ravel(), minlength=n_labels)
+    su = np.bincount(lab, weights=to_grid(u_rad, shape).ravel().astype(np.float64), minlength=n_labels)
+    sv = np.bincount(lab, weights=to_grid(v_rad, shape).ravel().astype(np.float64), minlength=n_labels)
     has = cnt > 0
     c = cnt[has]
-    return SuperpixelSet(med[has], c, su[has] / c, sv[has] / c, int(labels.size))
+    return SuperpixelSet(sd[has] / c, c, su[has] / c, sv[has] / c, int(labels.size))
 
 
 def image_command(sp: SuperpixelSet, cfg: AvoidConfig, hfov_rad: float, vfov_rad: float) -> ImageCommand:

@@ -64,7 +64,8 @@ class StereoConfig(_Strict):
 class SuperpixelConfig(_Strict):
     backend: Literal["opencv_slico", "skimage"] = "opencv_slico"
     region_size_px: int = Field(default=16, ge=4, description="SLICO region size at 320x240 (scaled)")
-    iterations: int = Field(default=4, ge=1, le=20)
+    iterations: int = Field(default=3, ge=1, le=20)
+    downscale: int = Field(default=2, ge=1, le=8, description="segment (and aggregate) at 1/downscale")
     compactness: float = Field(default=10.0, gt=0.0, description="skimage compactness / SLIC ruler")
 
 
@@ -74,9 +75,9 @@ class RefineConfig(_Strict):
     min_points: int = Field(default=8, ge=2, description="update threshold n (reliable superpixels)")
     time_constant_s: float = Field(default=0.3, ge=0.0, description="first-order filter on s, t")
     min_coverage: float = Field(default=0.4, gt=0.0, le=1.0, description="valid stereo pixel fraction")
-    max_rel_spread: float = Field(default=0.1, gt=0.0, description="(p90-p10)/median of stereo depth")
+    max_rel_spread: float = Field(default=0.05, gt=0.0, description="std/mean of stereo depth in a superpixel")
     outlier_rel: float = Field(default=0.5, gt=0.0, description="mono/stereo disagreement rejection")
-    max_depth_m: float = Field(default=30.0, gt=0.0, description="stereo points beyond are not used")
+    max_depth_m: float = Field(default=10.0, gt=0.0, description="stereo points beyond are not used")
     scale_bounds: tuple[float, float] = (1e-3, 1e3)
     offset_bounds_m: tuple[float, float] = (-100.0, 100.0)
     initial_scale: float = 1.0

@@ -12,8 +12,8 @@ Choices where the paper is open, each tested:
   state is always finite and bounded.
 * Reliable points (gap 2): one point per superpixel, from pixels with a stereo value; the
   superpixel is kept when at least ``min_coverage`` of its pixels have stereo depth and
-  the stereo spread (p90 − p10)/p50 ≤ ``max_rel_spread``. The point is (median mono,
-  median stereo) over those pixels.
+  the stereo variation std/mean ≤ ``max_rel_spread``. The point is (mean mono, mean
+  stereo) over those pixels (means: O(pixels) with bincount, see the benchmark).
 * 50 % rule: a point is an outlier when the mono depth, mapped by a robust preliminary
   fit of this frame (Theil–Sen), deviates from the stereo depth by more than 50 % of the
   stereo depth. (Raw mono is only defined up to an affine map, so it has to be mapped
@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from scipy.stats import theilslopes
 
 from avoidance.config import RefineConfig
-from avoidance.superpixels import group_percentiles
+from avoidance.superpixels import group_stats, to_grid
 
 F64 = NDArray[np.float64]
 
@@ -133,15 +133,18 @@ def reliable_points(
     stereo: NDArray[np.floating],
     cfg: RefineConfig,
 ) -> tuple[F64, F64]:
-    """One (mono, stereo) point per reliable superpixel (see the module docstring)."""
-    valid = np.isfinite(stereo) & (stereo > 0) & (stereo < cfg.max_depth_m) & np.isfinite(mono)
+    """One (mono, stereo) point per reliable superpixel (see the module docstring).
+
+    ``mono`` and ``stereo`` may be at full resolution; they are sampled onto the labels' grid.
+    The superpixel's depth variation is its stereo std/mean (cheaper than percentiles and
+    as selective at the thresholds used).
+    """
+    shape = (labels.shape[0], labels.shape[1])
+    mono_g, stereo_g = to_grid(mono, shape), to_grid(stereo, shape)
+    valid = np.isfinite(stereo_g) & (stereo_g > 0) & (stereo_g < cfg.max_depth_m) & np.isfinite(mono_g)
     total = np.bincount(labels.ravel(), minlength=n_labels)
-    cnt, (p10, p50, p90) = group_percentiles(labels, stereo, valid, n_labels, (0.1, 0.5, 0.9))
-    _c, (m50,) = group_percentiles(labels, mono, valid, n_labels, (0.5,))
+    cnt, mean, std = group_stats(labels, stereo_g, valid, n_labels)
+    _c, m_mean, _s = group_stats(labels, mono_g, valid, n_labels)
     with np.errstate(all="ignore"):
-        keep = (
-            (cnt >= 3)
-            & (cnt >= cfg.min_coverage * np.maximum(total, 1))
-            & ((p90 - p10) <= cfg.max_rel_spread * p50)
-        )
-    return m50[keep], p50[keep]
+        keep = (cnt >= 3) & (cnt >= cfg.min_coverage * np.maximum(total, 1)) & (std <= cfg.max_rel_spread * mean)
+    return m_mean[keep], mean[keep]

@@ -24,9 +24,17 @@ class Superpixels:
     def __init__(self, cfg: SuperpixelConfig, width: int) -> None:
         self.cfg = cfg
         # region size is given at 320 px width; keep the superpixel count fixed across resolutions
-        self.region_size = max(4, int(round(cfg.region_size_px * width / 320.0)))
+        self.work_width = max(16, width // cfg.downscale)
+        self.region_size = max(4, int(round(cfg.region_size_px * self.work_width / 320.0)))
 
     def segment(self, rgb: U8) -> tuple[I32, int]:
+        """Labels on the WORK grid (the image downscaled by ``downscale``)."""
+        h, w = rgb.shape[:2]
+        if self.cfg.downscale > 1:
+            rgb = np.asarray(
+                cv2.resize(rgb, (self.work_width, max(1, h * self.work_width // w)), interpolation=cv2.INTER_AREA),
+                dtype=np.uint8,
+            )
         if self.cfg.backend == "opencv_slico":
             return self._opencv(rgb)
         return self._skimage(rgb)
@@ -56,24 +64,26 @@ class Superpixels:
         return labels, int(labels.max()) + 1
 
 
-def group_percentiles(
-    labels: I32, values: NDArray[np.floating], mask: NDArray[np.bool_], n_labels: int, qs: tuple[float, ...]
-) -> tuple[NDArray[np.int64], list[NDArray[np.float64]]]:
-    """Per-label count and percentiles (lower nearest rank) of ``values[mask]``, vectorised.
+def to_grid(a: NDArray[np.floating], shape: tuple[int, int]) -> NDArray[np.float32]:
+    """Nearest-neighbour resample of a per-pixel map onto the superpixel work grid."""
+    if a.shape[:2] == shape:
+        return np.asarray(a, dtype=np.float32)
+    return np.asarray(cv2.resize(np.asarray(a, dtype=np.float32), (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST))
 
-    Labels with no masked pixel get count 0 and NaN percentiles.
+
+def group_stats(
+    labels: I32, values: NDArray[np.floating], mask: NDArray[np.bool_], n_labels: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Per-label (count, mean, std) of ``values[mask]`` with bincount (O(pixels)).
+
+    Labels without a masked pixel get count 0 and NaN mean/std.
     """
     lab = labels[mask].astype(np.int64)
     val = values[mask].astype(np.float64)
-    counts = np.bincount(lab, minlength=n_labels)
-    order = np.lexsort((val, lab))
-    sval = val[order]
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    out = []
-    has = counts > 0
-    for q in qs:
-        idx = starts + np.floor(q * np.maximum(counts - 1, 0)).astype(np.int64)
-        res = np.full(n_labels, np.nan)
-        res[has] = sval[idx[has]]
-        out.append(res)
-    return counts, out
+    cnt = np.bincount(lab, minlength=n_labels).astype(np.float64)
+    s1 = np.bincount(lab, weights=val, minlength=n_labels)
+    s2 = np.bincount(lab, weights=val * val, minlength=n_labels)
+    with np.errstate(all="ignore"):
+        mean = np.where(cnt > 0, s1 / cnt, np.nan)
+        var = np.where(cnt > 0, s2 / cnt - mean * mean, np.nan)
+    return cnt, mean, np.sqrt(np.maximum(var, 0.0))

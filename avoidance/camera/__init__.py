@@ -1,0 +1,5 @@
+"""Camera sources behind one interface (issue 4 item 2): see ``avoidance.camera.base``."""
+
+from avoidance.camera.base import CameraSource, FrameSet, Image, open_source
+
+__all__ = ["CameraSource", "FrameSet", "Image", "open_source"]

@@ -1,0 +1,148 @@
+"""One frame set -> refined depth -> avoidance setpoint (paper §III-B, §IV, Algorithm 1).
+
+Stages, timed separately like the paper's Table I: mono depth, stereo matching,
+superpixels, scaling (reliable points + regression + filter), command. With one camera
+missing there is no stereo: s and t are held and the command uses the remaining image.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from avoidance.calibration import LEFT, RIGHT, RigCalibration, body_bearings
+from avoidance.command import (
+    HeadingController,
+    ImageCommand,
+    Setpoint,
+    fuse,
+    image_command,
+    superpixel_set,
+)
+from avoidance.config import StackConfig
+from avoidance.mono import MonoDepthEstimator
+from avoidance.refine import ScaleOffsetFilter, UpdateResult, reliable_points
+from avoidance.stereo import StereoDepth
+from avoidance.superpixels import Superpixels
+
+F32 = NDArray[np.float32]
+U8 = NDArray[np.uint8]
+
+
+@dataclass(frozen=True)
+class StageTimes:
+    mono_ms: float = 0.0
+    stereo_ms: float = 0.0
+    superpixels_ms: float = 0.0
+    scaling_ms: float = 0.0
+    command_ms: float = 0.0
+
+    @property
+    def total_ms(self) -> float:
+        return self.mono_ms + self.stereo_ms + self.superpixels_ms + self.scaling_ms + self.command_ms
+
+
+@dataclass(frozen=True)
+class Perception:
+    refined_m: dict[int, F32]
+    stereo_m: dict[int, F32]
+    commands: dict[int, ImageCommand]
+    update: UpdateResult | None
+    times: StageTimes
+
+
+@dataclass(frozen=True)
+class StepResult:
+    setpoint: Setpoint
+    delta_t: float
+    delta_v: float
+    p_coll_frame: float
+    perception: Perception
+
+
+class _Geometry:
+    def __init__(self, calib: RigCalibration, cfg: StackConfig) -> None:
+        self.calib = calib
+        self.stereo = StereoDepth(calib, cfg.stereo)
+        self.superpixels = Superpixels(cfg.superpixels, calib.image_width)
+        self.bearings = {c: body_bearings(calib.camera(c), calib.image_width, calib.image_height) for c in (LEFT, RIGHT)}
+        self.fov = {
+            c: (math.radians(calib.camera(c).hfov_deg), math.radians(calib.camera(c).vfov_deg)) for c in (LEFT, RIGHT)
+        }
+
+
+class AvoidancePipeline:
+    def __init__(self, calib: RigCalibration, cfg: StackConfig, mono: MonoDepthEstimator) -> None:
+        self.cfg = cfg
+        self.calib = calib
+        self.mono = mono
+        self.filter = ScaleOffsetFilter(cfg.refine)
+        self.heading = HeadingController(cfg.avoid)
+        self._geo: dict[tuple[int, int], _Geometry] = {(calib.image_width, calib.image_height): _Geometry(calib, cfg)}
+
+    def _geometry(self, width: int, height: int) -> _Geometry:
+        key = (width, height)
+        if key not in self._geo:  # images at another resolution than the calibration file
+            self._geo[key] = _Geometry(self.calib.scaled(width, height), self.cfg)
+        return self._geo[key]
+
+    def perceive(self, rgb: Mapping[int, U8], depth: Mapping[int, np.ndarray] | None, t_ns: int) -> Perception:
+        if not rgb:
+            return Perception({}, {}, {}, None, StageTimes())
+        h, w = next(iter(rgb.values())).shape[:2]
+        geo = self._geometry(w, h)
+        t0 = time.perf_counter()
+        mono = {c: np.asarray(d, dtype=np.float32) for c, d in self.mono.estimate(rgb, depth).items()}
+        t1 = time.perf_counter()
+        stereo: dict[int, F32] = {}
+        if LEFT in rgb and RIGHT in rgb:
+            stereo = geo.stereo.compute(rgb[LEFT], rgb[RIGHT])
+        t2 = time.perf_counter()
+        labels = {c: geo.superpixels.segment(rgb[c]) for c in rgb}
+        t3 = time.perf_counter()
+        update: UpdateResult | None = None
+        if stereo:
+            xs, ys = [], []
+            for c in (LEFT, RIGHT):
+                lab, n = labels[c]
+                x, y = reliable_points(lab, n, mono[c], stereo[c], self.cfg.refine)
+                xs.append(x)
+                ys.append(y)
+            update = self.filter.update(np.concatenate(xs), np.concatenate(ys), t_ns)
+        refined = {c: self.filter.apply(mono[c]) for c in mono}
+        t4 = time.perf_counter()
+        cmds: dict[int, ImageCommand] = {}
+        for c in rgb:
+            lab, n = labels[c]
+            u, v = geo.bearings[c]
+            sp = superpixel_set(lab, n, refined[c], u, v, self.cfg.avoid.max_depth_m)
+            cmds[c] = image_command(sp, self.cfg.avoid, *geo.fov[c])
+        t5 = time.perf_counter()
+        ms = 1000.0
+        times = StageTimes((t1 - t0) * ms, (t2 - t1) * ms, (t3 - t2) * ms, (t4 - t3) * ms, (t5 - t4) * ms)
+        return Perception(refined, stereo, cmds, update, times)
+
+    def step(
+        self,
+        rgb: Mapping[int, U8],
+        depth: Mapping[int, np.ndarray] | None,
+        t_ns: int,
+        position_ned_m: tuple[float, float, float],
+        yaw_rad: float,
+        goal_ne_m: tuple[float, float],
+    ) -> StepResult:
+        per = self.perceive(rgb, depth, t_ns)
+        t0 = time.perf_counter()
+        delta_t, delta_v, p_frame = fuse(per.commands)
+        sp = self.heading.step(delta_t, delta_v, p_frame, position_ned_m, yaw_rad, goal_ne_m, t_ns)
+        extra = (time.perf_counter() - t0) * 1000.0
+        times = StageTimes(
+            per.times.mono_ms, per.times.stereo_ms, per.times.superpixels_ms, per.times.scaling_ms, per.times.command_ms + extra
+        )
+        per = Perception(per.refined_m, per.stereo_m, per.commands, per.update, times)
+        return StepResult(sp, delta_t, delta_v, p_frame, per)
