@@ -73,7 +73,7 @@ class Scenario(_Strict):
     description: str = ""
     seed: int = 0
     world: dict[str, Any]
-    vehicle_preset: str = "default"
+    vehicle_preset: str = "quad_x_1200g"
     rig: RigChoice = Field(default_factory=RigChoice)
     duration_s: float = Field(default=60.0, gt=0)
     frame_rate_hz: float = Field(default=10.0, gt=0, le=60)
@@ -124,17 +124,35 @@ def scenario_from_dict(data: Any, source: Path | str = "<dict>") -> Scenario:
     return sc
 
 
-def _validate_world(sc: Scenario, source: Path | str) -> None:
-    from vehicle.worlds import WorldSpec  # the vehicle owns the world model
+def world_spec(world: dict[str, Any]) -> Any:
+    """The vehicle's WorldSpec of a scenario's ``world`` block: either a full spec, or
+    ``preset: NAME`` with top-level keys overriding the preset's."""
+    from vehicle.worlds import WORLD_PRESETS, WorldSpec
 
+    data = dict(world)
+    preset = data.pop("preset", None)
+    if preset is not None:
+        if preset not in WORLD_PRESETS:
+            raise ValueError(f"unknown world preset {preset!r}; known: {', '.join(sorted(WORLD_PRESETS))}")
+        data = {**WORLD_PRESETS[preset], **data}
+    return WorldSpec.model_validate(data)
+
+
+def _validate_world(sc: Scenario, source: Path | str) -> None:
     try:
-        WorldSpec.model_validate(sc.world)
-    except ValidationError as exc:
-        lines = [f"{source}: invalid scenario"]
-        for err in exc.errors():
-            loc = ".".join(str(p) for p in ("world", *err["loc"]))
-            lines.append(f"  {loc}: {err['msg']}")
-        raise ScenarioError("\n".join(lines)) from exc
+        world_spec(sc.world)
+    except ValueError as exc:
+        if not isinstance(exc, ValidationError):
+            raise ScenarioError(f"{source}: invalid scenario\n  world.preset: {exc}") from exc
+        raise ScenarioError(_format_world(source, exc)) from exc
+
+
+def _format_world(source: Path | str, exc: ValidationError) -> str:
+    lines = [f"{source}: invalid scenario"]
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in ("world", *err["loc"]))
+        lines.append(f"  {loc}: {err['msg']}")
+    return "\n".join(lines)
 
 
 def resolve_scenario_path(name_or_path: str | Path) -> Path:

@@ -115,16 +115,17 @@ class Flight:
     # ---------------------------------------------------------------- set-up
     def _build(self) -> None:
         from hil.autopilot import Autopilot, AutopilotConfig, LinkConfig
+        from hil.scenario import world_spec
         from vehicle.sim import SimConfig, Simulation
-        from vehicle.worlds import WorldSpec, generate_world
+        from vehicle.worlds import generate_world
 
-        spec = WorldSpec.model_validate(self.sc.world)
+        spec = world_spec(self.sc.world)
         self.world = generate_world(spec, seed=self.seed)
-        self.sim_config = SimConfig.from_preset(
-            vehicle=self.sc.vehicle_preset,
-            rig=self.sc.rig.preset,
-            width=self.sc.rig.width,
-            height=self.sc.rig.height,
+        self.sim_config = SimConfig.model_validate(
+            {
+                "quad": self.sc.vehicle_preset,
+                "rig": {"preset": self.sc.rig.preset, "resolution": f"{self.sc.rig.width}x{self.sc.rig.height}"},
+            }
         )
         self.sim = Simulation(self.sim_config, self.world, seed=self.seed)
         self.stack_port = _free_udp_port()
@@ -140,8 +141,8 @@ class Flight:
         self.calibration_path = self.out / "rig.yaml"
         self.sim.rig.calibration.to_yaml(self.calibration_path)
         self.server = FrameServer()
-        start = np.asarray(self.world.start, dtype=float)
-        goal = np.asarray(self.world.goal, dtype=float)
+        start = np.array(self.world.start_enu_m, dtype=np.float64)
+        goal = np.array(self.world.goal_enu_m, dtype=np.float64)
         self.start_enu = start
         self.goal_enu = goal
         goal_ned = frames.enu_to_ned(goal - start)
@@ -342,10 +343,11 @@ class Flight:
             tick += 1
             # ground truth: collisions, goal, record
             for c in sim.collisions():
-                self.collisions.append((sim.time_ns, [float(x) for x in c.position_enu], str(c.other)))
-                self._event(sim.time_ns, "collision", f"hit {c.other}")
+                other = c.role if c.obstacle_index is None else f"{c.role} #{c.obstacle_index}"
+                self.collisions.append((c.time_ns, [float(x) for x in c.position_enu_m], other))
+                self._event(c.time_ns, "collision", f"hit {other} at {c.speed_mps:.2f} m/s")
                 if self._recorder is not None:
-                    self._recorder.add_collision(sim.time_ns, c.position_enu, str(c.other))
+                    self._recorder.add_collision(c.time_ns, c.position_enu_m, other)
             if tick % rec_every == 0:
                 self._record_state()
             if self.collisions and sc.stop_on_collision:

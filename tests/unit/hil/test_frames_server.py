@@ -1,3 +1,4 @@
+import contextlib
 import socket
 
 import numpy as np
@@ -81,7 +82,5 @@ def test_no_client_times_out_with_url():
 @settings(max_examples=50, deadline=None)
 @given(st.binary(min_size=fs.HEADER_SIZE, max_size=fs.HEADER_SIZE))
 def test_garbage_header_never_crashes_beyond_transport_error(buf):
-    try:
+    with contextlib.suppress(FrameTransportError):
         fs.unpack_header(buf)
-    except FrameTransportError:
-        pass

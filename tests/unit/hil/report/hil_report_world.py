@@ -45,13 +45,13 @@ def forest(seed: int = 0) -> World:
     return World(obstacles=obs)
 
 
-def synthetic_flight(out: Path, *, collide: bool = True) -> FlightRecord:
-    """20 s weaving from (0,0) to the goal at (25,0), 2 m up; stack values every frame."""
+def synthetic_flight(out: Path, *, collide: bool = True, x0: float = 0.0) -> FlightRecord:
+    """20 s weaving from (x0, 0) to the goal at (x0 + 25, 0), 2 m up; stack values every frame."""
     rec = FlightRecorder(out, images=False)
     for k in range(1001):
         t_ns = k * 20_000_000
         t = t_ns / 1e9
-        x = 25.0 * t / 20.0
+        x = x0 + 25.0 * t / 20.0
         y = 2.0 * math.sin(t / 2.0)
         vx, vy = 1.25, math.cos(t / 2.0)
         yaw = math.atan2(vy, vx)
@@ -71,5 +71,5 @@ def synthetic_flight(out: Path, *, collide: bool = True) -> FlightRecord:
             rec.add_event(t_ns, "mode", "OFFBOARD")
         if collide and k == 600:
             rec.add_collision(t_ns, [x, y, 2.0], "tree_7")
-    return rec.close({"scenario": "forest25", "seed": 3, "goal_enu": [25.0, 0.0, 2.0],
-                      "goal_radius_m": 1.0, "wall_time_s": 5.0, "start_enu": [0.0, 0.0, 0.0]})
+    return rec.close({"scenario": "forest25", "seed": 3, "goal_enu": [x0 + 25.0, 0.0, 2.0],
+                      "goal_radius_m": 1.0, "wall_time_s": 5.0, "start_enu": [x0, 0.0, 0.0]})
