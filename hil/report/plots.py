@@ -5,10 +5,13 @@
 - collision probability against velocity (Fig. 12b)
 - clearance and altitude over time
 
-The world is duck-typed on vehicle.worlds.World: ``obstacles`` (each with ``kind`` in
-cylinder/box/capsule, ``position_enu_m``, ``size_m`` full extents, ``radius_m``, ``height_m``,
-``yaw_rad``, optional ``motion`` and ``position_at(t_ns)``), ``start``, ``goal`` and ``bounds``.
-Missing attributes are skipped, so a record without its world still plots.
+The world is vehicle.worlds.World, read duck-typed: ``obstacles`` (each with ``kind`` in
+cylinder/box/capsule, ``position_enu_m`` centre, ``size_m`` full extents, ``radius_m``,
+``height_m``, ``yaw_rad``, ``motion`` and ``position_at(t_ns)``), ``start_enu_m``,
+``goal_enu_m``, ``bounds_min_enu_m``/``bounds_max_enu_m`` and ``flight_altitude_m``.
+Missing attributes are skipped, so a record without its world (None) still plots.
+Obstacles the flight altitude does not meet (3-D beams and overhangs above it, low boxes
+below it) are drawn light and hatched: the drone can pass over or under them.
 """
 
 from __future__ import annotations
@@ -50,8 +53,10 @@ def _vec(x: Any) -> np.ndarray | None:
 
 
 def world_start_goal(world: Any, summary: dict[str, Any]) -> tuple[np.ndarray | None, np.ndarray | None]:
-    start = _vec(getattr(world, "start", None)) if world is not None else None
-    goal = _vec(getattr(world, "goal", None)) if world is not None else None
+    start = goal = None
+    if world is not None:
+        start = _vec(getattr(world, "start_enu_m", getattr(world, "start", None)))
+        goal = _vec(getattr(world, "goal_enu_m", getattr(world, "goal", None)))
     if start is None:
         start = _vec(summary.get("start_enu"))
     if goal is None:
@@ -61,7 +66,12 @@ def world_start_goal(world: Any, summary: dict[str, Any]) -> tuple[np.ndarray | 
 
 def world_bounds(world: Any) -> tuple[float, float, float, float] | None:
     """(xmin, xmax, ymin, ymax) from ``world.bounds`` in any of the usual shapes."""
-    b = getattr(world, "bounds", None) if world is not None else None
+    if world is None:
+        return None
+    lo, hi = getattr(world, "bounds_min_enu_m", None), getattr(world, "bounds_max_enu_m", None)
+    if lo is not None and hi is not None:
+        return float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])
+    b = getattr(world, "bounds", None)
     if b is None:
         return None
     for lo_name, hi_name in (("min_enu", "max_enu"), ("lo", "hi"), ("min", "max"), ("min_m", "max_m")):
@@ -96,24 +106,27 @@ def _obstacle_patch(o: Any, centre: np.ndarray, **style: Any) -> Any:
     return Circle((centre[0], centre[1]), float(r), **style)
 
 
-def _draw_obstacles(ax: Axes, world: Any, t_end_ns: int, altitude_m: float | None) -> bool:
+def _draw_obstacles(ax: Axes, world: Any, t_end_ns: int, altitude_m: float | None) -> tuple[bool, bool]:
+    """Draw the footprints; returns (any moving obstacle, any obstacle off the flight altitude)."""
     obstacles: Sequence[Any] = list(getattr(world, "obstacles", []) or []) if world is not None else []
-    moving = False
+    moving = off_level = False
     for o in obstacles:
         p0 = np.asarray(getattr(o, "position_enu_m", getattr(o, "position", (0, 0, 0))), dtype=float)
-        # Obstacles the flight altitude passes over (their top below it) are drawn lighter.
-        top = p0[2] + float(getattr(o, "height_m", math.inf)) / 2
-        low = altitude_m is not None and top < altitude_m
-        style = {"facecolor": C_OBST, "edgecolor": "#24292f", "linewidth": 0.6,
-                 "alpha": 0.35 if low else 0.8, "zorder": 2}
+        half_h = float(getattr(o, "height_m", math.inf)) / 2
+        off = altitude_m is not None and not (p0[2] - half_h <= altitude_m <= p0[2] + half_h)
+        off_level |= off
+        style: dict[str, Any] = {"facecolor": C_OBST, "edgecolor": "#24292f", "linewidth": 0.6,
+                                 "alpha": 0.8, "zorder": 2}
+        if off:
+            style.update(alpha=0.3, hatch="///", zorder=1)
         if getattr(o, "motion", None) is not None and hasattr(o, "position_at"):
             moving = True
-            ts = np.linspace(0, max(t_end_ns, 1), 60).astype(np.int64)
+            ts = np.linspace(0, max(t_end_ns, 1), 80).astype(np.int64)
             track = np.array([np.asarray(o.position_at(int(t)), dtype=float) for t in ts])
-            ax.plot(track[:, 0], track[:, 1], ":", color=C_OBST, lw=1.0, zorder=2)
+            ax.plot(track[:, 0], track[:, 1], ":", color=C_OBST, lw=1.2, zorder=2)
             style.update(facecolor="none", linestyle="--")
         ax.add_patch(_obstacle_patch(o, p0, **style))
-    return moving
+    return moving, off_level
 
 
 def plot_trajectory(record: FlightRecord, world: Any, path: Path) -> Path:
@@ -124,11 +137,16 @@ def plot_trajectory(record: FlightRecord, world: Any, path: Path) -> Path:
     ax = fig.add_subplot()
     summary = record.summary
     p = record.truth_position_enu
-    altitude = float(np.median(p[:, 2])) if len(p) else None
-    moving = _draw_obstacles(ax, world, record.t_ns[-1] if len(record.t_ns) else 0, altitude)
+    altitude = getattr(world, "flight_altitude_m", None) if world is not None else None
+    if altitude is None and len(p):
+        altitude = float(np.median(p[:, 2]))
+    moving, off_level = _draw_obstacles(ax, world, record.t_ns[-1] if len(record.t_ns) else 0, altitude)
     handles: list[Any] = [Patch(facecolor=C_OBST, edgecolor="#24292f", alpha=0.8, label="obstacle")]
+    if off_level:
+        handles.append(Patch(facecolor=C_OBST, edgecolor="#24292f", alpha=0.3, hatch="///",
+                             label=f"obstacle above/below {altitude:.1f} m"))
     if moving:
-        handles.append(Line2D([], [], ls=":", color=C_OBST, label="moving obstacle path"))
+        handles.append(Line2D([], [], ls=":", color=C_OBST, label="moving obstacle (t=0, path)"))
     if len(p):
         ax.plot(p[:, 0], p[:, 1], "-", color=C_TRUTH, lw=2.0, zorder=4)
         handles.append(Line2D([], [], color=C_TRUTH, lw=2.0, label="trajectory (truth)"))

@@ -90,10 +90,19 @@ def test_load_record_accepts_bag_dir_mcap_and_parent(flight: tuple[Path, FlightR
     out, r = flight
     for p in (out / "bag", next((out / "bag").glob("*.mcap"))):
         assert_same(r, load_record(p))
-    # the runner records into REPORT/bag: the report folder above works too
-    assert_same(r, load_record(out.parent / out.name))
     with pytest.raises(RecordError, match="no flight record"):
         load_record(out / "missing")
+
+
+def test_runner_layout_report_bag(tmp_path: Path) -> None:
+    """The runner records into REPORT/bag (so the rosbag is REPORT/bag/bag): REPORT loads."""
+    rec = FlightRecorder(tmp_path / "report" / "bag", images=True)
+    for k in range(12):
+        write_step(rec, k)
+    r = rec.close()
+    for p in (tmp_path / "report", tmp_path / "report" / "bag", tmp_path / "report" / "bag" / "bag"):
+        assert_same(r, load_record(p))
+    assert len(list(iter_camera_frames(tmp_path / "report"))) == 3
 
 
 def test_bag_is_standard_rosbag2_mcap(flight: tuple[Path, FlightRecord]) -> None:

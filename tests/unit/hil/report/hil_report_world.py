@@ -1,51 +1,22 @@
-"""A duck-typed stand-in for vehicle.worlds.World and a synthetic avoidance flight record."""
+"""A real vehicle world and a synthetic avoidance flight record through it."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from hil.record import FlightRecord, FlightRecorder
+from vehicle.worlds import World, generate_world
 
 
-@dataclass
-class Obstacle:
-    kind: str
-    position_enu_m: tuple[float, float, float]
-    size_m: tuple[float, float, float]
-    radius_m: float = 0.0
-    height_m: float = 6.0
-    yaw_rad: float = 0.0
-    motion: object | None = None
-
-    def position_at(self, t_ns: int) -> tuple[float, float, float]:
-        if self.motion is None:
-            return self.position_enu_m
-        x, y, z = self.position_enu_m
-        return (x, y + 3.0 * math.sin(t_ns / 1e9 * 0.5), z)
+def forest(seed: int = 1) -> World:
+    """The paper's 25 m x 25 m forest from the vehicle package (start (-10.5, 0), goal (10.5, 0))."""
+    return generate_world("forest_25", seed=seed)
 
 
-@dataclass
-class World:
-    obstacles: list[Obstacle] = field(default_factory=list)
-    start: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    goal: tuple[float, float, float] = (25.0, 0.0, 2.0)
-    bounds: tuple[tuple[float, float, float], tuple[float, float, float]] = ((-2.0, -12.5, 0.0), (27.0, 12.5, 10.0))
-
-
-def forest(seed: int = 0) -> World:
-    rng = np.random.default_rng(seed)
-    obs = [Obstacle("cylinder", (float(x), float(y), 3.0), (0.6, 0.6, 6.0), radius_m=0.3)
-           for x, y in zip(rng.uniform(3, 24, 30), rng.uniform(-11, 11, 30), strict=True)]
-    obs.append(Obstacle("box", (12.0, -6.0, 1.0), (3.0, 1.0, 2.0), height_m=2.0, yaw_rad=0.5))
-    obs.append(Obstacle("capsule", (18.0, 5.0, 3.0), (1.0, 1.0, 6.0), radius_m=0.5, motion="sway"))
-    return World(obstacles=obs)
-
-
-def synthetic_flight(out: Path, *, collide: bool = True, x0: float = 0.0) -> FlightRecord:
+def synthetic_flight(out: Path, *, collide: bool = True, x0: float = -12.5) -> FlightRecord:
     """20 s weaving from (x0, 0) to the goal at (x0 + 25, 0), 2 m up; stack values every frame."""
     rec = FlightRecorder(out, images=False)
     for k in range(1001):

@@ -43,6 +43,15 @@ def test_trajectory_marks_the_collision_in_red(report) -> None:  # type: ignore[
     assert red.sum() > 50
 
 
+def test_moving_and_3d_obstacles_plot(tmp_path: Path) -> None:
+    from vehicle.worlds import generate_world
+
+    record = synthetic_flight(tmp_path, collide=False)
+    for name in ("moving", "obstacles3d"):
+        paths = write_report(record, generate_world(name, seed=2), tmp_path / name)
+        _check_png(paths.trajectory_png)
+
+
 def test_trajectory_without_collision_has_no_red(tmp_path: Path) -> None:
     record = synthetic_flight(tmp_path, collide=False)
     paths = write_report(record, forest(), tmp_path)
