@@ -1,5 +1,6 @@
 """Flight recording (rosbag2/MCAP + JSONL sidecar) and reading records back."""
 
+from hil.record.compare import CommandComparison, compare_commands
 from hil.record.errors import RecordError
 from hil.record.record import (
     Collision,
@@ -16,6 +17,7 @@ from hil.record.recorder import FlightRecorder
 from hil.record.salvage import recover_bag
 
 __all__ = [
+    "CommandComparison",
     "Collision",
     "CommandTrack",
     "Event",
@@ -24,6 +26,7 @@ __all__ = [
     "FrameSets",
     "RecordError",
     "ValueSeries",
+    "compare_commands",
     "iter_camera_frames",
     "load_record",
     "recorded_commands",

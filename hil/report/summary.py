@@ -141,10 +141,10 @@ def format_summary(summary: dict[str, Any]) -> str:
     for label, value in summary_rows(summary):
         table.add_row(label, value)
     buf = io.StringIO()
-    console = Console(file=buf, width=72, force_terminal=False, color_system=None, no_color=True)
+    console = Console(file=buf, width=100, force_terminal=False, color_system=None, no_color=True)
     console.print(table)
     for f in summary.get("failures") or []:
-        console.print(f"  ✗ {f}", markup=False, highlight=False)
+        console.print(f"  ✗ {f}", markup=False, highlight=False, soft_wrap=True)
     if summary.get("error"):
-        console.print(f"  error: {summary['error']}", markup=False, highlight=False)
+        console.print(f"  error: {summary['error']}", markup=False, highlight=False, soft_wrap=True)
     return buf.getvalue().rstrip("\n")
