@@ -51,8 +51,8 @@ class RigPreset(StrictModel):
     baseline_m: float = Field(gt=0)
     mount_position_flu_m: tuple[float, float, float] = (0.12, 0.0, 0.02)
     pitch_deg: float = 0.0
-    near_m: float = Field(0.05, gt=0)
-    far_m: float = Field(60.0, gt=0)
+    near_m: float = Field(default=0.05, gt=0)
+    far_m: float = Field(default=60.0, gt=0)
 
     @model_validator(mode="after")
     def _check(self) -> RigPreset:
@@ -79,7 +79,7 @@ class RigConfig(StrictModel):
 
     preset: str = "sim"
     resolution: Literal["160x120", "320x240", "640x480"] = "320x240"
-    baseline_m: float | None = Field(None, gt=0)
+    baseline_m: float | None = Field(default=None, gt=0)
 
     def resolve(self) -> tuple[RigPreset, int, int]:
         pr = load_rig_preset(self.preset)

@@ -25,6 +25,7 @@ TEXTURE_TILE_M = {"bark": 1.0, "ground": 3.0, "wall": 2.0, "cloth": 1.0}
 TEXTURE_VARIANTS = {"bark": 4, "ground": 1, "wall": 3, "cloth": 2}
 CYLINDER_SEGMENTS = 16
 GROUND_MARGIN_M = 60.0  # textured ground extends this far beyond the world bounds
+GROUND_TILE_M = 10.0
 
 
 @dataclass(frozen=True)
@@ -37,7 +38,10 @@ class Scene:
 
 def _cylinder_mesh(r: float, h: float, tile: float) -> tuple[list[list[float]], list[int], list[list[float]], list[list[float]]]:
     n = CYLINDER_SEGMENTS
-    v, uv, nr, idx = [], [], [], []
+    v: list[list[float]] = []
+    uv: list[list[float]] = []
+    nr: list[list[float]] = []
+    idx: list[int] = []
     circ = 2 * math.pi * r
     for j in range(n + 1):
         a = 2 * math.pi * j / n
@@ -65,7 +69,10 @@ def _cylinder_mesh(r: float, h: float, tile: float) -> tuple[list[list[float]], 
 
 def _box_mesh(sx: float, sy: float, sz: float, tile: float) -> tuple[list[list[float]], list[int], list[list[float]], list[list[float]]]:
     hx, hy, hz = sx / 2, sy / 2, sz / 2
-    v, uv, nr, idx = [], [], [], []
+    v: list[list[float]] = []
+    uv: list[list[float]] = []
+    nr: list[list[float]] = []
+    idx: list[int] = []
     # (normal, u axis, v axis, half extents along normal/u/v)
     faces = [
         ((1, 0, 0), (0, 1, 0), (0, 0, 1), hx, hy, hz),
@@ -82,9 +89,31 @@ def _box_mesh(sx: float, sy: float, sz: float, tile: float) -> tuple[list[list[f
             pt = n_ * hn + u_ * hu * su + w_ * hv * sv
             v.append(pt.tolist())
             uv.append([(su + 1) * hu / tile, (sv + 1) * hv / tile])
-            nr.append(list(nrm))
+            nr.append([float(c) for c in nrm])
         idx += [base, base + 1, base + 2, base, base + 2, base + 3]
     return v, idx, uv, nr
+
+
+def _ground_mesh(world: World) -> tuple[list[list[float]], list[int], list[list[float]], list[list[float]]]:
+    """The ground as a grid of GROUND_TILE_M squares (TinyRenderer is ~3x slower on one huge quad)."""
+    (x0, y0), (x1, y1) = world.bounds_min_enu_m, world.bounds_max_enu_m
+    m, s = GROUND_MARGIN_M, GROUND_TILE_M
+    nx = int(math.ceil((x1 - x0 + 2 * m) / s))
+    ny = int(math.ceil((y1 - y0 + 2 * m) / s))
+    t = TEXTURE_TILE_M["ground"]
+    v: list[list[float]] = []
+    uv: list[list[float]] = []
+    idx: list[int] = []
+    for i in range(ny + 1):
+        for j in range(nx + 1):
+            x, y = x0 - m + j * s, y0 - m + i * s
+            v.append([x, y, 0.0])
+            uv.append([x / t, y / t])
+    for i in range(ny):
+        for j in range(nx):
+            a = i * (nx + 1) + j
+            idx += [a, a + 1, a + nx + 2, a, a + nx + 2, a + nx + 1]
+    return v, idx, uv, [[0.0, 0.0, 1.0]] * len(v)
 
 
 def _make_textures(cid: int, world: World) -> dict[str, tuple[int, ...]]:
@@ -129,15 +158,17 @@ def build_scene(cid: int, world: World) -> Scene:
     try:
         tex = _make_textures(cid, world)
         gcol = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
-        (x0, y0), (x1, y1) = world.bounds_min_enu_m, world.bounds_max_enu_m
-        m = GROUND_MARGIN_M
-        gv = [[x0 - m, y0 - m, 0.0], [x1 + m, y0 - m, 0.0], [x1 + m, y1 + m, 0.0], [x0 - m, y1 + m, 0.0]]
-        t = TEXTURE_TILE_M["ground"]
-        guv = [[a[0] / t, a[1] / t] for a in gv]
-        gvis = p.createVisualShape(p.GEOM_MESH, vertices=gv, indices=[0, 1, 2, 0, 2, 3], uvs=guv,
-                                   normals=[[0.0, 0.0, 1.0]] * 4, physicsClientId=cid)
-        ground = p.createMultiBody(0, gcol, gvis, physicsClientId=cid)
-        p.changeVisualShape(ground, -1, textureUniqueId=tex["ground"][0], rgbaColor=[1, 1, 1, 1], physicsClientId=cid)
+        gv, gidx, guv, gnr = _ground_mesh(world)
+        gvis = p.createVisualShape(p.GEOM_MESH, vertices=gv, indices=gidx, uvs=guv, normals=gnr,
+                                   physicsClientId=cid)
+        # The collision plane and the visual tiles are separate bodies: a body with a plane
+        # collision shape makes TinyRenderer draw the plane too (~3x slower); the plane body gets a
+        # hidden speck as its visual shape.
+        hidden = p.createVisualShape(p.GEOM_SPHERE, radius=1e-4, physicsClientId=cid)
+        ground = p.createMultiBody(0, gcol, hidden, basePosition=[0.0, 0.0, 0.0], physicsClientId=cid)
+        gvis_body = p.createMultiBody(0, -1, gvis, physicsClientId=cid)
+        p.changeVisualShape(gvis_body, -1, textureUniqueId=tex["ground"][0], rgbaColor=[1, 1, 1, 1],
+                            physicsClientId=cid)
         p.changeDynamics(ground, -1, lateralFriction=0.8, restitution=0.0, physicsClientId=cid)
         ids = []
         for i, o in enumerate(world.obstacles):

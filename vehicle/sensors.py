@@ -27,26 +27,26 @@ F64 = NDArray[np.float64]
 
 
 class ImuConfig(StrictModel):
-    rate_hz: int = Field(250, gt=0)
-    accel_noise_std_mps2: float = Field(0.05, ge=0)   # white noise per sample
-    gyro_noise_std_radps: float = Field(0.005, ge=0)  # white noise per sample
-    accel_bias_init_std_mps2: float = Field(0.05, ge=0)  # initial bias, drawn once per axis
-    gyro_bias_init_std_radps: float = Field(0.002, ge=0)
-    accel_bias_walk_mps2_per_sqrt_s: float = Field(0.001, ge=0)  # bias random walk
-    gyro_bias_walk_radps_per_sqrt_s: float = Field(0.0001, ge=0)
+    rate_hz: int = Field(default=250, gt=0)
+    accel_noise_std_mps2: float = Field(default=0.05, ge=0)   # white noise per sample
+    gyro_noise_std_radps: float = Field(default=0.005, ge=0)  # white noise per sample
+    accel_bias_init_std_mps2: float = Field(default=0.05, ge=0)  # initial bias, drawn once per axis
+    gyro_bias_init_std_radps: float = Field(default=0.002, ge=0)
+    accel_bias_walk_mps2_per_sqrt_s: float = Field(default=0.001, ge=0)  # bias random walk
+    gyro_bias_walk_radps_per_sqrt_s: float = Field(default=0.0001, ge=0)
 
 
 class PositionSensorConfig(StrictModel):
-    rate_hz: int = Field(10, gt=0)
-    horizontal_std_m: float = Field(0.1, ge=0)
-    vertical_std_m: float = Field(0.15, ge=0)
-    velocity_std_mps: float = Field(0.05, ge=0)
+    rate_hz: int = Field(default=10, gt=0)
+    horizontal_std_m: float = Field(default=0.1, ge=0)
+    vertical_std_m: float = Field(default=0.15, ge=0)
+    velocity_std_mps: float = Field(default=0.05, ge=0)
 
 
 class BaroConfig(StrictModel):
-    rate_hz: int = Field(50, gt=0)
-    altitude_noise_std_m: float = Field(0.1, ge=0)
-    altitude_bias_std_m: float = Field(0.2, ge=0)  # constant offset drawn once
+    rate_hz: int = Field(default=50, gt=0)
+    altitude_noise_std_m: float = Field(default=0.1, ge=0)
+    altitude_bias_std_m: float = Field(default=0.2, ge=0)  # constant offset drawn once
     ground_altitude_amsl_m: float = 0.0  # altitude above sea level of the world's z = 0
 
 

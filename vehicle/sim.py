@@ -27,6 +27,7 @@ measured exactly with ``p.getClosestPoints``; if none is that close the analytic
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 from collections.abc import Iterable
@@ -74,10 +75,10 @@ def check_physics_rate(rate_hz: int) -> int:
 
 
 class CollisionConfig(StrictModel):
-    ground_contact_speed_mps: float = Field(1.0, gt=0)
-    ground_contact_max_tilt_deg: float = Field(35.0, gt=0, le=180)
-    clearance_cap_m: float = Field(3.0, gt=0)
-    clearance_rate_hz: int = Field(50, ge=0)  # 0: do not track min_clearance_seen_m
+    ground_contact_speed_mps: float = Field(default=1.0, gt=0)
+    ground_contact_max_tilt_deg: float = Field(default=35.0, gt=0, le=180)
+    clearance_cap_m: float = Field(default=3.0, gt=0)
+    clearance_rate_hz: int = Field(default=50, ge=0)  # 0: do not track min_clearance_seen_m
 
 
 class SimConfig(StrictModel):
@@ -85,11 +86,11 @@ class SimConfig(StrictModel):
 
     physics_rate_hz: int = 250
     quad: str = "quad_x_1200g"  # preset name in fixtures/vehicle or a YAML path
-    rig: RigConfig = Field(default_factory=RigConfig)
-    imu: ImuConfig = Field(default_factory=ImuConfig)
-    position: PositionSensorConfig = Field(default_factory=PositionSensorConfig)
-    baro: BaroConfig = Field(default_factory=BaroConfig)
-    collision: CollisionConfig = Field(default_factory=CollisionConfig)
+    rig: RigConfig = RigConfig()
+    imu: ImuConfig = ImuConfig()
+    position: PositionSensorConfig = PositionSensorConfig()
+    baro: BaroConfig = BaroConfig()
+    collision: CollisionConfig = CollisionConfig()
     wind_enu_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
     initial_yaw_rad: float | None = None  # ENU yaw at the start; None: face the goal
 
@@ -347,10 +348,8 @@ class Simulation:
     def close(self) -> None:
         if not self._closed:
             self._closed = True
-            try:
+            with contextlib.suppress(p.error):
                 p.disconnect(physicsClientId=self._cid)
-            except p.error:
-                pass
 
     def __enter__(self) -> Simulation:
         return self
@@ -359,7 +358,5 @@ class Simulation:
         self.close()
 
     def __del__(self) -> None:
-        try:
+        with contextlib.suppress(Exception):
             self.close()
-        except Exception:
-            pass

@@ -54,12 +54,12 @@ class OpenParams(StrictModel):
 
 class ForestParams(StrictModel):
     kind: Literal["forest"] = "forest"
-    density_per_100m2: float = Field(8.0, ge=0)
-    min_spacing_m: float = Field(1.2, ge=0)  # between trunk surfaces
-    radius_min_m: float = Field(0.15, gt=0)
-    radius_max_m: float = Field(0.35, gt=0)
-    height_min_m: float = Field(5.0, gt=0)
-    height_max_m: float = Field(9.0, gt=0)
+    density_per_100m2: float = Field(default=8.0, ge=0)
+    min_spacing_m: float = Field(default=1.2, ge=0)  # between trunk surfaces
+    radius_min_m: float = Field(default=0.15, gt=0)
+    radius_max_m: float = Field(default=0.35, gt=0)
+    height_min_m: float = Field(default=5.0, gt=0)
+    height_max_m: float = Field(default=9.0, gt=0)
 
     @model_validator(mode="after")
     def _ranges(self) -> ForestParams:
@@ -70,49 +70,49 @@ class ForestParams(StrictModel):
 
 class BoxesParams(StrictModel):
     kind: Literal["boxes"] = "boxes"
-    density_per_100m2: float = Field(4.0, ge=0)
-    min_spacing_m: float = Field(1.2, ge=0)  # between bounding circles
-    size_min_m: float = Field(0.6, gt=0)
-    size_max_m: float = Field(2.0, gt=0)
-    height_min_m: float = Field(1.0, gt=0)
-    height_max_m: float = Field(4.0, gt=0)
-    pillar_fraction: float = Field(0.4, ge=0, le=1)
-    pillar_size_m: float = Field(0.4, gt=0)
-    pillar_height_m: float = Field(6.0, gt=0)
+    density_per_100m2: float = Field(default=4.0, ge=0)
+    min_spacing_m: float = Field(default=1.2, ge=0)  # between bounding circles
+    size_min_m: float = Field(default=0.6, gt=0)
+    size_max_m: float = Field(default=2.0, gt=0)
+    height_min_m: float = Field(default=1.0, gt=0)
+    height_max_m: float = Field(default=4.0, gt=0)
+    pillar_fraction: float = Field(default=0.4, ge=0, le=1)
+    pillar_size_m: float = Field(default=0.4, gt=0)
+    pillar_height_m: float = Field(default=6.0, gt=0)
 
 
 class WallsParams(StrictModel):
     kind: Literal["walls"] = "walls"
-    n_walls: int = Field(2, ge=1)
-    gaps_per_wall: int = Field(1, ge=1)
-    gap_width_m: float = Field(1.6, gt=0)
-    thickness_m: float = Field(0.3, gt=0)
-    height_m: float = Field(3.5, gt=0)
-    length_m: float | None = Field(None, gt=0)  # None: span the world's width
+    n_walls: int = Field(default=2, ge=1)
+    gaps_per_wall: int = Field(default=1, ge=1)
+    gap_width_m: float = Field(default=1.6, gt=0)
+    thickness_m: float = Field(default=0.3, gt=0)
+    height_m: float = Field(default=3.5, gt=0)
+    length_m: float | None = Field(default=None, gt=0)  # None: span the world's width
 
 
 class Obstacles3dParams(StrictModel):
     kind: Literal["obstacles3d"] = "obstacles3d"
-    n_beams: int = Field(4, ge=0)
-    beam_length_min_m: float = Field(3.0, gt=0)
-    beam_length_max_m: float = Field(6.0, gt=0)
-    beam_thickness_m: float = Field(0.25, gt=0)
-    n_overhangs: int = Field(2, ge=0)
-    overhang_size_m: float = Field(3.0, gt=0)
-    overhang_thickness_m: float = Field(0.5, gt=0)
-    background_density_per_100m2: float = Field(2.0, ge=0)
-    corridor_half_width_m: float = Field(3.0, gt=0)  # 3-D obstacles sit near the start→goal line
+    n_beams: int = Field(default=4, ge=0)
+    beam_length_min_m: float = Field(default=3.0, gt=0)
+    beam_length_max_m: float = Field(default=6.0, gt=0)
+    beam_thickness_m: float = Field(default=0.25, gt=0)
+    n_overhangs: int = Field(default=2, ge=0)
+    overhang_size_m: float = Field(default=3.0, gt=0)
+    overhang_thickness_m: float = Field(default=0.5, gt=0)
+    background_density_per_100m2: float = Field(default=2.0, ge=0)
+    corridor_half_width_m: float = Field(default=3.0, gt=0)  # 3-D obstacles sit near the start→goal line
 
 
 class MovingParams(StrictModel):
     kind: Literal["moving"] = "moving"
-    n_people: int = Field(3, ge=0)
-    person_radius_m: float = Field(0.25, gt=0)
-    person_height_m: float = Field(1.8, gt=0)
-    speed_min_mps: float = Field(1.0, ge=0)
-    speed_max_mps: float = Field(1.5, ge=0)
-    path_length_m: float = Field(10.0, gt=0)
-    background_density_per_100m2: float = Field(2.0, ge=0)
+    n_people: int = Field(default=3, ge=0)
+    person_radius_m: float = Field(default=0.25, gt=0)
+    person_height_m: float = Field(default=1.8, gt=0)
+    speed_min_mps: float = Field(default=1.0, ge=0)
+    speed_max_mps: float = Field(default=1.5, ge=0)
+    path_length_m: float = Field(default=10.0, gt=0)
+    background_density_per_100m2: float = Field(default=2.0, ge=0)
 
 
 GeneratorParams = Annotated[
@@ -126,17 +126,17 @@ class WorldSpec(StrictModel):
 
     name: str = "world"
     size_m: tuple[float, float] = (25.0, 25.0)
-    generator: GeneratorParams = Field(default_factory=ForestParams)
+    generator: GeneratorParams = ForestParams()
     seed: int = 0
     texture: Literal["textured", "low"] = "textured"
-    passable_clearance_m: float | None = Field(0.6, gt=0)
-    flight_altitude_m: float = Field(1.5, gt=0)
+    passable_clearance_m: float | None = Field(default=0.6, gt=0)
+    flight_altitude_m: float = Field(default=1.5, gt=0)
     start_xy_m: tuple[float, float] | None = None
     goal_xy_m: tuple[float, float] | None = None
-    keepout_radius_m: float = Field(2.0, ge=0)
-    edge_margin_m: float = Field(2.0, ge=0)
-    max_attempts: int = Field(50, ge=1)
-    passability_resolution_m: float = Field(0.1, gt=0)
+    keepout_radius_m: float = Field(default=2.0, ge=0)
+    edge_margin_m: float = Field(default=2.0, ge=0)
+    max_attempts: int = Field(default=50, ge=1)
+    passability_resolution_m: float = Field(default=0.1, gt=0)
 
     @field_validator("generator", mode="before")
     @classmethod
