@@ -12,6 +12,7 @@ from hil.record.record import (
     iter_camera_frames,
     load_record,
     recorded_commands,
+    resolve_bag,
 )
 from hil.record.recorder import FlightRecorder
 from hil.record.salvage import recover_bag
@@ -31,4 +32,5 @@ __all__ = [
     "load_record",
     "recorded_commands",
     "recover_bag",
+    "resolve_bag",
 ]

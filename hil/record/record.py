@@ -27,7 +27,7 @@ from rosbags.rosbag2.errors import ReaderError
 
 from hil.record import topics as tp
 from hil.record.errors import RecordError
-from hil.record.salvage import RawMessage, find_mcap, salvage_messages
+from hil.record.salvage import RawMessage, find_mcap, recover_bag, salvage_messages
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -271,6 +271,24 @@ def _locate(path: Path | str) -> _Located:
             side = p.parent / SIDECAR
             return _Located(p, None, side if side.exists() else None)
     raise RecordError(f"{p} is neither a report folder (with bag/ or {SIDECAR}), a bag, nor an .mcap")
+
+
+def resolve_bag(path: Path | str, *, recover: bool = True) -> Path:
+    """The complete rosbag2 directory of a flight (report folder, recorder folder, bag or .mcap),
+    e.g. to hand to ``avoidance --camera bag:PATH``. A torn bag (killed flight) is first rewritten
+    with :func:`recover_bag` into ``<bag>_recovered`` (reused when it exists), unless
+    ``recover`` is False, which raises instead."""
+    loc = _locate(path)
+    if loc.bag_dir is None:
+        raise RecordError(f"no bag at {path}")
+    if loc.bag_complete:
+        return loc.bag_dir
+    done = loc.bag_dir.with_name(loc.bag_dir.name + "_recovered")
+    if (done / "metadata.yaml").exists():
+        return done
+    if not recover:
+        raise RecordError(f"bag {loc.bag_dir} was never closed (no metadata.yaml); recover_bag() it")
+    return recover_bag(loc.bag_dir)
 
 
 # ----------------------------------------------------------------------------- message sources

@@ -14,7 +14,7 @@ import pytest
 from hil_record_flightgen import DT_NS, FRAME_EVERY, image, state
 from rosbags.highlevel import AnyReader
 
-from hil.record import RecordError, iter_camera_frames, load_record, recover_bag
+from hil.record import RecordError, iter_camera_frames, load_record, recover_bag, resolve_bag
 from hil.record.salvage import complete_prefix
 
 HERE = Path(__file__).parent
@@ -60,6 +60,15 @@ def test_killed_bag_is_torn(killed: Path) -> None:
     assert not (killed / "bag" / "metadata.yaml").exists()
     data = next((killed / "bag").glob("*.mcap")).read_bytes()
     assert complete_prefix(data) > 1000  # whole chunks made it to disk
+
+
+def test_resolve_bag_refuses_a_torn_bag_without_recover(killed: Path, tmp_path: Path) -> None:
+    import shutil
+
+    shutil.copytree(killed / "bag", tmp_path / "rec" / "bag")
+    with pytest.raises(RecordError, match="never closed"):
+        resolve_bag(tmp_path / "rec", recover=False)
+    assert resolve_bag(tmp_path / "rec") == tmp_path / "rec" / "bag_recovered"
 
 
 def test_load_record_of_killed_flight_has_everything_up_to_the_end(killed: Path) -> None:
@@ -113,5 +122,6 @@ def test_recover_bag_writes_a_complete_rosbag2(killed: Path) -> None:
     assert topics["/odom/truth"] >= MIN_STATES - 50
     assert topics["/camera/left/image_raw"] == len(list(iter_camera_frames(killed / "bag")))
     assert recover_bag(dst) == dst  # already complete
+    assert resolve_bag(killed) == dst  # the recovered bag is found again
     with pytest.raises(RecordError, match="exists already"):
         recover_bag(killed / "bag")

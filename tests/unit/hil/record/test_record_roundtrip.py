@@ -103,6 +103,9 @@ def test_runner_layout_report_bag(tmp_path: Path) -> None:
     for p in (tmp_path / "report", tmp_path / "report" / "bag", tmp_path / "report" / "bag" / "bag"):
         assert_same(r, load_record(p))
     assert len(list(iter_camera_frames(tmp_path / "report"))) == 3
+    from hil.record import resolve_bag
+
+    assert resolve_bag(tmp_path / "report") == tmp_path / "report" / "bag" / "bag"
 
 
 def test_bag_is_standard_rosbag2_mcap(flight: tuple[Path, FlightRecord]) -> None:
