@@ -199,13 +199,6 @@ class Autopilot:
         sim = self.sim
         est = self.est
         imu_new = False
-        s = sim.imu.sample()
-        if s is not None:
-            acc = self._apply_failure(UNIT_ACCEL, frames.flu_to_frd(s.accel_flu_mps2))
-            gyr = self._apply_failure(UNIT_GYRO, frames.flu_to_frd(s.gyro_flu_radps))
-            if acc is not None and gyr is not None:
-                est.imu(t, acc, gyr)
-                imu_new = True
         if t % HEADING_PERIOD_NS == 0:
             q = sim.true_state().quat_xyzw
             r = frames.quat_xyzw_to_matrix(q)
@@ -214,6 +207,13 @@ class Autopilot:
             y = self._apply_failure(UNIT_MAG, np.array([yaw_ned]))
             if y is not None:
                 est.heading(frames.wrap_pi(float(y[0])))
+        s = sim.imu.sample()
+        if s is not None:
+            acc = self._apply_failure(UNIT_ACCEL, frames.flu_to_frd(s.accel_flu_mps2))
+            gyr = self._apply_failure(UNIT_GYRO, frames.flu_to_frd(s.gyro_flu_radps))
+            if acc is not None and gyr is not None:
+                est.imu(t, acc, gyr)
+                imu_new = True
         g = sim.gps.sample()
         if g is not None:
             pos = frames.enu_to_ned(np.asarray(g.position_enu_m, dtype=float) - self._origin_enu)

@@ -1,7 +1,9 @@
 """State estimation: attitude filter + a filterpy Kalman filter for position/velocity.
 
 The translational filter (``filterpy.kalman.KalmanFilter``) has the state
-``[p_N, p_E, p_D, v_N, v_E, v_D, baro_offset]`` in the local NED frame.  It is
+``[p_N, p_E, p_D, v_N, v_E, v_D, baro_offset, b_N, b_E, b_D]`` in the local NED frame
+(``b``: accelerometer bias, plus what the attitude error makes of gravity, expressed in NED
+and modelled as a random walk, as PX4's EKF2 estimates its delta-velocity bias).  It is
 predicted with every IMU sample (the accelerometer's specific force rotated to NED by
 the attitude estimate, plus gravity, is the control input) and updated with the position
 sensor (position + velocity) and the barometer (``baro_alt = -p_D + baro_offset``).
@@ -120,7 +122,7 @@ class AttitudeFilter:
         if self._yaw_err != 0.0:
             corr += self.R[2, :] * (self.kp_heading * self._yaw_err)  # R^T (0, 0, k e)
             self._yaw_err *= max(0.0, 1.0 - self.kp_heading * dt)
-        self.bias -= self.ki * corr * dt
+        self.bias = np.clip(self.bias - self.ki * corr * dt, -0.05, 0.05)
         rates = gyro_frd - self.bias
         w = (rates + corr) * dt
         th = float(np.linalg.norm(w))
@@ -144,11 +146,11 @@ class Estimator:
     BARO_TIMEOUT_NS = 1_000_000_000
     IMU_TIMEOUT_NS = 100_000_000
 
-    def __init__(self, accel_noise: float = 0.35, baro_std_m: float = 0.5) -> None:
+    def __init__(self, accel_noise: float = 1.0, baro_std_m: float = 0.5) -> None:
         self.att = AttitudeFilter()
-        kf = KalmanFilter(dim_x=7, dim_z=3)
-        kf.x = np.zeros((7, 1))
-        kf.P = np.diag([100.0, 100.0, 100.0, 10.0, 10.0, 10.0, 100.0])
+        kf = KalmanFilter(dim_x=10, dim_z=3)
+        kf.x = np.zeros((10, 1))
+        kf.P = np.diag([100.0, 100.0, 100.0, 10.0, 10.0, 10.0, 100.0, 0.1, 0.1, 0.1])
         self.kf = kf
         self.accel_noise = accel_noise
         self.baro_std_m = baro_std_m
@@ -159,8 +161,8 @@ class Estimator:
         self.gps_fixes = 0
         self.baro_init = False
         self.out = Estimate()
-        self._H_pos = np.hstack([np.eye(6), np.zeros((6, 1))])
-        self._H_baro = np.array([[0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 1.0]])
+        self._H_pos = np.hstack([np.eye(6), np.zeros((6, 4))])
+        self._H_baro = np.array([[0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]])
         self._pending_yaw: float | None = None
 
     # --- sensor inputs --------------------------------------------------------------
@@ -169,15 +171,18 @@ class Estimator:
         if cached is not None:
             return cached
         dt = dt_ns * 1e-9
-        F = np.eye(7)
+        F = np.eye(10)
         F[0:3, 3:6] = np.eye(3) * dt
-        B = np.zeros((7, 3))
+        F[0:3, 7:10] = -np.eye(3) * 0.5 * dt * dt
+        F[3:6, 7:10] = -np.eye(3) * dt
+        B = np.zeros((10, 3))
         B[0:3, :] = np.eye(3) * 0.5 * dt * dt
         B[3:6, :] = np.eye(3) * dt
         q = self.accel_noise**2
-        Q = np.zeros((7, 7))
+        Q = np.zeros((10, 10))
         Q[0:6, 0:6] = (B[0:6, :] @ B[0:6, :].T) * q
         Q[6, 6] = (0.01**2) * dt  # slow baro offset drift
+        Q[7:10, 7:10] = np.eye(3) * (0.05**2) * dt  # bias random walk (m/s^2 per sqrt s)
         self._dt_cache[dt_ns] = (F, B, Q)
         return F, B, Q
 
@@ -201,8 +206,8 @@ class Estimator:
         o = self.out
         o.R = R
         o.rates_frd = rates
-        o.accel_ned = acc_ned
         x = self.kf.x
+        o.accel_ned = acc_ned - x[7:10, 0]
         o.position_ned = x[0:3, 0].copy()
         o.velocity_ned = x[3:6, 0].copy()
 
