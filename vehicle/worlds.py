@@ -289,6 +289,18 @@ class World:
     attempt: int = 0  # which derived seed produced it (passability retries)
     _digest: str = field(default="", compare=False)
 
+    @staticmethod
+    def custom(
+        obstacles: tuple[Obstacle, ...] | list[Obstacle], size_m: tuple[float, float] = (25.0, 25.0),
+        start_xy_m: tuple[float, float] | None = None, goal_xy_m: tuple[float, float] | None = None,
+        name: str = "custom", texture: Literal["textured", "low"] = "textured", seed: int = 0,
+    ) -> World:
+        """A hand-made world (tests, scenarios): exactly these obstacles, no generator, no checks."""
+        spec = WorldSpec(name=name, size_m=size_m, generator=OpenParams(), seed=seed, texture=texture,
+                         passable_clearance_m=None, start_xy_m=start_xy_m, goal_xy_m=goal_xy_m)
+        (sx, sy), (gx, gy) = spec.start_goal_xy()
+        return World(spec, seed, tuple(obstacles), (sx, sy, 0.0), (gx, gy, 0.0), spec.bounds_min_m, spec.bounds_max_m)
+
     @property
     def name(self) -> str:
         return self.spec.name
