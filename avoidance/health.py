@@ -22,7 +22,7 @@ from avoidance.config import HealthConfig
 
 def garbage_reason(rgb: np.ndarray, cfg: HealthConfig) -> str | None:
     grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY) if rgb.ndim == 3 else rgb
-    small = grey[::2, ::2].astype(np.float32)
+    small = grey.astype(np.float32)
     std = float(small.std())
     if std < cfg.garbage_min_std:
         return f"constant (std {std:.2f})"

@@ -36,12 +36,14 @@ class Scene:
     far_wall_m: float | None = 25.0
     ground_z_m: float | None = None  # body-frame z of the ground (negative: below)
     texture_seed: int = 0
-    texture_cell_m: float = 0.04
+    texture_cell_m: float = 0.03
 
 
 def _texture(seed: int) -> U8:
     rng = np.random.default_rng(seed)
     base = rng.integers(0, 256, (256, 256, 3), dtype=np.uint8)
+    base = cv2.GaussianBlur(base, (0, 0), 1.0)
+    base = cv2.normalize(base, None, 0, 255, cv2.NORM_MINMAX)
     coarse = cv2.resize(rng.integers(0, 256, (16, 16, 3), dtype=np.uint8), (256, 256), interpolation=cv2.INTER_CUBIC)
     return np.asarray(cv2.addWeighted(base, 0.6, coarse, 0.4, 0.0), dtype=np.uint8)
 

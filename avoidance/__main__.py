@@ -1,0 +1,83 @@
+"""``python -m avoidance`` / ``avoidance-stack``: the onboard avoidance stack.
+
+Exit codes: see ``avoidance.errors.ExitCode`` and docs/stack.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from avoidance.errors import AvoidanceError, ConfigError, ExitCode
+
+
+def _goal(text: str) -> tuple[float, float]:
+    try:
+        n, e = (float(x) for x in text.split(","))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"--goal expects N,E in metres, got '{text}'") from exc
+    return n, e
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="avoidance-stack", description=__doc__.splitlines()[0] if __doc__ else None)
+    p.add_argument("--config", type=Path, default=None, help="stack config YAML (default fixtures/avoidance/default.yaml)")
+    p.add_argument("--mavlink", default="udpin:127.0.0.1:14540", help="pymavlink connection URL")
+    p.add_argument("--camera", default="tcp://127.0.0.1:5760", help="tcp://HOST:PORT | opencv:A,B | bag:PATH | folder:PATH")
+    p.add_argument("--calibration", type=Path, default=None, help="rig calibration YAML (overrides the config)")
+    p.add_argument("--goal", type=_goal, required=True, help="goal N,E in local NED metres")
+    p.add_argument("--mono", choices=("oracle", "cnn"), default=None, help="mono-depth source (overrides the config)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random thing in the stack")
+    p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    return p
+
+
+def run(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level, stream=sys.stderr, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    log = logging.getLogger("avoidance")
+    source = client = None
+    try:
+        from avoidance.app import StackApp
+        from avoidance.calibration import load_calibration
+        from avoidance.camera.base import open_source
+        from avoidance.config import load_config
+        from avoidance.mavlink_client import OffboardClient
+        from avoidance.mono import make_estimator
+
+        cfg = load_config(args.config)
+        if args.mono is not None:
+            cfg = cfg.model_copy(update={"mono": cfg.mono.model_copy(update={"estimator": args.mono})})
+        calib_path = args.calibration or cfg.calibration
+        if calib_path is None:
+            raise ConfigError("no rig calibration: pass --calibration PATH or set 'calibration' in the config")
+        calib = load_calibration(calib_path)
+        mono = make_estimator(cfg.mono, seed=args.seed)
+        client = OffboardClient(args.mavlink, cfg.mavlink)
+        source = open_source(args.camera)
+        app = StackApp(cfg, calib, source, client, mono, args.goal)
+        result = app.run()
+        log.info("mission complete: %d frame sets, %d answered", result.frames, result.answered)
+        return int(ExitCode.OK)
+    except AvoidanceError as exc:
+        log.error("%s: %s (exit %d)", type(exc).__name__, exc, int(exc.exit_code))
+        return int(exc.exit_code)
+    except KeyboardInterrupt:
+        log.error("interrupted")
+        return int(ExitCode.INTERNAL)
+    finally:
+        if source is not None:
+            source.close()
+        if client is not None:
+            client.close()
+
+
+def main() -> None:
+    sys.exit(run())
+
+
+if __name__ == "__main__":
+    main()

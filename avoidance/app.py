@@ -1,0 +1,255 @@
+"""The stack's main loop: frame sets in, setpoints and acks out (issue 4 items 6-7).
+
+Lockstep rules (docs/interfaces.md): the stack's clock is the capture time of the frame it
+processes; every frame set gets exactly one ack, sent AFTER that frame's setpoint (or
+"skipped" when no setpoint answers it) — also when handling the frame raised; mode and arm
+commands are sent while the frame is still unacked, so the harness (frozen at the gate)
+answers them before time moves on.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+from avoidance.calibration import RigCalibration
+from avoidance.camera.base import CameraSource, FrameSet, Image
+from avoidance.command import Setpoint
+from avoidance.config import StackConfig
+from avoidance.errors import (
+    ArmingRefusedError,
+    CamerasNeverUpError,
+    LandFailedError,
+    NoAutopilotError,
+    OffboardLostError,
+    OffboardRefusedError,
+    TakeoffFailedError,
+)
+from avoidance.health import FrameHealthMonitor
+from avoidance.mavlink_client import PX4_MAIN_MODE_OFFBOARD, OffboardClient, mavlink
+from avoidance.mono import MonoDepthEstimator
+from avoidance.pipeline import AvoidancePipeline
+
+log = logging.getLogger("avoidance")
+
+
+class Phase(enum.Enum):
+    WAIT_AUTOPILOT = "wait_autopilot"
+    WAIT_ESTIMATE = "wait_estimate"
+    CLIMB = "climb"
+    WARMUP = "warmup"
+    FLY = "fly"
+    LANDING = "landing"
+    DONE = "done"
+
+
+@dataclass(frozen=True)
+class MissionResult:
+    frames: int
+    answered: int
+    reached_goal: bool
+
+
+class StackApp:
+    def __init__(
+        self,
+        cfg: StackConfig,
+        calib: RigCalibration,
+        source: CameraSource,
+        client: OffboardClient,
+        mono: MonoDepthEstimator,
+        goal_ne_m: tuple[float, float],
+    ) -> None:
+        self.cfg = cfg
+        self.source = source
+        self.client = client
+        self.mono = mono
+        self.goal = goal_ne_m
+        self.pipeline = AvoidancePipeline(calib, cfg, mono)
+        self.health = FrameHealthMonitor(cfg.health)
+        self.phase = Phase.WAIT_AUTOPILOT
+        self._t_phase_ns = 0
+        self._first_ns: int | None = None
+        self._start_wall = time.monotonic()
+        self._cameras_up = False
+        self._last_sp: Setpoint | None = None
+        self._offboard_seen = False
+        self._not_offboard_since: int | None = None
+        self._last_frame_ns = 0
+        self._critical_sent_ms = -1
+        self.frames = 0
+        self.answered = 0
+
+    # ------------------------------------------------------------------ helpers
+    def _enter(self, phase: Phase, t_ns: int) -> None:
+        log.info("phase %s -> %s at t=%.3f s", self.phase.value, phase.value, t_ns * 1e-9)
+        self.phase, self._t_phase_ns = phase, t_ns
+
+    def _check_wall_timeouts(self) -> None:
+        waited = time.monotonic() - self._start_wall
+        if self.client.ap.system is None and waited > self.cfg.mavlink.autopilot_timeout_s:
+            raise NoAutopilotError(
+                f"no autopilot heartbeat on {self.client.url} within {self.cfg.mavlink.autopilot_timeout_s} s"
+            )
+        if not self._cameras_up and waited > self.cfg.mavlink.camera_startup_timeout_s:
+            raise CamerasNeverUpError(
+                f"no good frame from the cameras within {self.cfg.mavlink.camera_startup_timeout_s} s"
+            )
+
+    def _hold_yaw(self) -> float:
+        if self.client.ap.yaws:
+            return self.client.ap.yaws[-1][1]
+        return self.pipeline.heading.psi_prev or 0.0
+
+    # ------------------------------------------------------------------ main loop
+    def run(self) -> MissionResult:
+        self.client.heartbeat()
+        while self.phase is not Phase.DONE:
+            fs = self.source.read(timeout_s=0.1)
+            if fs is None:
+                self.client.poll()
+                self._check_wall_timeouts()
+                self._no_frames()
+                continue
+            answered = False
+            try:
+                answered = self._on_frame(fs)
+            finally:
+                self.source.ack(fs, answered)
+                self.frames += 1
+                self.answered += int(answered)
+        return MissionResult(self.frames, self.answered, True)
+
+    def _no_frames(self) -> None:
+        """No frame set for a while: with the autopilot's clock past the dropout timeout,
+        command zero velocity and report CRITICAL (time = the autopilot's time)."""
+        if self.phase is not Phase.FLY:
+            return
+        now_ms = self.client.ap.newest_ms
+        if (now_ms * 1_000_000 - self._last_frame_ns) > self.cfg.health.dropout_timeout_s * 1e9:
+            self.client.heartbeat_due(now_ms * 1_000_000, critical=True)
+            if now_ms != self._critical_sent_ms:
+                self.client.setpoint(now_ms, 0.0, 0.0, 0.0, self._hold_yaw())
+                self._critical_sent_ms = now_ms
+
+    def _on_frame(self, fs: FrameSet) -> bool:
+        wall0 = time.perf_counter()
+        t_ns = fs.capture_time_ns
+        ms = t_ns // 1_000_000
+        self._last_frame_ns = max(self._last_frame_ns, t_ns)
+        if self._first_ns is None:
+            self._first_ns = t_ns
+        self.client.poll()
+        report = self.health.check(fs)
+        good = dict(report.good)
+        if self.mono.name == "oracle":
+            for c in list(good):
+                if c not in fs.depth:
+                    report.reasons[c] = "no oracle depth"
+                    del good[c]
+        if good:
+            self._cameras_up = True
+        critical = report.critical or (self._cameras_up and not good and self.health.is_critical(t_ns))
+        self.client.heartbeat_due(t_ns, critical)
+        for c, why in report.reasons.items():
+            log.debug("t=%.3f camera %d dropout: %s", t_ns * 1e-9, c, why)
+        self._check_wall_timeouts()
+        ap = self.client.ap
+        mcfg = self.cfg.mavlink
+
+        if self.phase is Phase.WAIT_AUTOPILOT:
+            if ap.system is None:
+                return False
+            log.info("autopilot sys %s comp %s", ap.system, ap.component)
+            self._enter(Phase.WAIT_ESTIMATE, t_ns)
+        if self.phase is Phase.WAIT_ESTIMATE:
+            if not (self.client.estimate_healthy() and self._cameras_up):
+                if t_ns - self._t_phase_ns > mcfg.estimate_timeout_s * 1e9:
+                    if not self._cameras_up:
+                        raise CamerasNeverUpError("the cameras gave no good frame before take-off")
+                    raise NoAutopilotError(f"no healthy position estimate within {mcfg.estimate_timeout_s} s")
+                return False
+            res = self.client.arm()
+            if res != mavlink.MAV_RESULT_ACCEPTED:
+                raise ArmingRefusedError(f"arming refused (MAV_RESULT {res}); autopilot said: {ap.status_texts[-3:]}")
+            res = self.client.takeoff(self.cfg.avoid.altitude_m)
+            if res != mavlink.MAV_RESULT_ACCEPTED:
+                raise TakeoffFailedError(f"take-off refused (MAV_RESULT {res})")
+            self._enter(Phase.CLIMB, t_ns)
+            return False
+        if self.phase is Phase.CLIMB:
+            pose, _yaw = self.client.pose_at(ms)
+            if pose is not None and -pose.position_ned_m[2] >= 0.9 * self.cfg.avoid.altitude_m:
+                self._enter(Phase.WARMUP, t_ns)
+            elif t_ns - self._t_phase_ns > mcfg.takeoff_timeout_s * 1e9:
+                raise TakeoffFailedError(f"altitude {self.cfg.avoid.altitude_m} m not reached in {mcfg.takeoff_timeout_s} s")
+            else:
+                return False
+        if self.phase is Phase.WARMUP:
+            self.client.setpoint(ms, 0.0, 0.0, 0.0, self._hold_yaw())
+            if t_ns - self._t_phase_ns >= mcfg.offboard_warmup_s * 1e9:
+                res = self.client.set_offboard()
+                if res != mavlink.MAV_RESULT_ACCEPTED:
+                    raise OffboardRefusedError(f"OFFBOARD refused (MAV_RESULT {res})")
+                self._enter(Phase.FLY, t_ns)
+            return True
+        if self.phase is Phase.FLY:
+            return self._fly(fs, good, critical, t_ns, wall0)
+        if self.phase is Phase.LANDING:
+            if ap.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND or not ap.armed:
+                self._enter(Phase.DONE, t_ns)
+            elif t_ns - self._t_phase_ns > mcfg.land_timeout_s * 1e9:
+                raise LandFailedError(f"not landed {mcfg.land_timeout_s} s after MAV_CMD_NAV_LAND")
+            return False
+        return False
+
+    def _fly(self, fs: FrameSet, good: dict[int, Image], critical: bool, t_ns: int, wall0: float) -> bool:
+        ap = self.client.ap
+        ms = t_ns // 1_000_000
+        if ap.main_mode == PX4_MAIN_MODE_OFFBOARD:
+            self._offboard_seen, self._not_offboard_since = True, None
+        elif self._offboard_seen:
+            self._not_offboard_since = self._not_offboard_since or t_ns
+            if t_ns - self._not_offboard_since > 1e9:
+                raise OffboardLostError(f"autopilot left OFFBOARD (custom_mode {ap.custom_mode:#x})")
+        pose, yaw = self.client.pose_at(ms)
+        position = pose.position_ned_m if pose is not None else (0.0, 0.0, -self.cfg.avoid.altitude_m)
+        yaw_rad = yaw if yaw is not None else self._hold_yaw()
+        tele: dict[str, float] = {}
+        if critical:
+            sp = Setpoint(0.0, 0.0, 0.0, yaw_rad, 0.0, 1.0, False)
+            tele = {"p_coll": 1.0, "v_d": 0.0, "psi_t": yaw_rad}
+        elif good:
+            rgb = {c: im.data for c, im in good.items()}
+            depth = {c: fs.depth[c].data for c in good if c in fs.depth}
+            r = self.pipeline.step(rgb, depth or None, t_ns, position, yaw_rad, self.goal)
+            sp = r.setpoint
+            f = self.pipeline.filter
+            tele = {
+                "p_coll": sp.p_coll,
+                "v_d": sp.v_d_mps,
+                "psi_t": sp.yaw_rad,
+                "delta_h": r.delta_t,
+                "delta_v": r.delta_v,
+                "scale_s": f.scale,
+                "offset_t": f.offset_m,
+            }
+        elif self._last_sp is not None:
+            sp = self._last_sp  # both cameras bad, still inside the dropout timeout: hold
+        else:
+            sp = Setpoint(0.0, 0.0, 0.0, yaw_rad, 0.0, 0.0, False)
+        self.client.setpoint(ms, sp.vn_mps, sp.ve_mps, sp.vd_mps, sp.yaw_rad)
+        tele["lat_ms"] = (time.perf_counter() - wall0) * 1000.0
+        self.client.telemetry(ms, tele)
+        self._last_sp = sp
+        if sp.at_goal and not critical:
+            res = self.client.land()
+            if res != mavlink.MAV_RESULT_ACCEPTED:
+                raise LandFailedError(f"MAV_CMD_NAV_LAND refused (MAV_RESULT {res})")
+            self._enter(Phase.LANDING, t_ns)
+        if not math.isfinite(sp.vn_mps + sp.ve_mps + sp.vd_mps + sp.yaw_rad):
+            log.error("non-finite setpoint %s", sp)
+        return True
