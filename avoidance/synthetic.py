@@ -42,8 +42,7 @@ class Scene:
 def _texture(seed: int) -> U8:
     rng = np.random.default_rng(seed)
     base = rng.integers(0, 256, (256, 256, 3), dtype=np.uint8)
-    base = cv2.GaussianBlur(base, (0, 0), 1.0)
-    base = cv2.normalize(base, None, 0, 255, cv2.NORM_MINMAX)
+    base = np.asarray(cv2.normalize(cv2.GaussianBlur(base, (0, 0), 1.0), None, 0, 255, cv2.NORM_MINMAX), dtype=np.uint8)
     coarse = cv2.resize(rng.integers(0, 256, (16, 16, 3), dtype=np.uint8), (256, 256), interpolation=cv2.INTER_CUBIC)
     return np.asarray(cv2.addWeighted(base, 0.6, coarse, 0.4, 0.0), dtype=np.uint8)
 
