@@ -74,9 +74,11 @@ def render_set(
 
 
 def generate_all(
-    cfg: GenConfig, out_dir: str | Path, log: Callable[[str], None] = print, force: bool = False
+    cfg: GenConfig, out_dir: str | Path, log: Callable[[str], None] = print, force: bool = False,
+    only: Sequence[str] | None = None,
 ) -> dict[str, Path]:
-    """Write every split to ``out_dir/<split>.npz`` (kept if present unless ``force``)."""
+    """Write every split (or those in ``only``) to ``out_dir/<split>_<W>x<H>.npz``; a file that
+    exists is kept unless ``force``. Returns the paths of the splits asked for."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     tex = out / "textures"
@@ -96,6 +98,8 @@ def generate_all(
     }
     paths: dict[str, Path] = {}
     for name, (styles, seeds, n_poses) in splits.items():
+        if only is not None and name not in only:
+            continue
         path = out / f"{name}_{cfg.width}x{cfg.height}.npz"
         paths[name] = path
         if path.exists() and not force:

@@ -10,10 +10,12 @@ conventions, so a network trained here sees the same kind of image as the stack 
 World styles (our analogue of KITTI = seen, vKITTI2 / DDAD / ApolloScape = unseen):
 
 * seen:   ``forest`` (bark-textured cylinders, grass ground, high sun), ``urban`` (textured boxes,
-  asphalt ground), both with hfov 82 deg, rig yaw +-35 deg.
+  asphalt ground), both through the ``sim`` rig preset of fixtures/vehicle/rigs (hfov 82 deg,
+  yaw +-15 deg, baseline 0.10 m).
 * unseen: ``unseen_texture`` (the forest/urban obstacle families with new palettes and
   textures - stripes and checkers -, low warm light), ``unseen_objects`` (new obstacle families:
-  spheres, thin walls, capsules on a sandy ground; hfov 100 deg, rig yaw +-45 deg, dim light).
+  spheres, thin walls, capsules on a sandy ground; dim light; through the ``flight`` rig preset:
+  hfov 110 deg, yaw +-25 deg).
 
 Everything is deterministic per (style, seed).
 """
@@ -47,8 +49,8 @@ class RigGeometry:
     width: int = 160
     height: int = 120
     hfov_deg: float = 82.0
-    yaw_deg: float = 35.0
-    baseline_m: float = 0.12
+    yaw_deg: float = 15.0
+    baseline_m: float = 0.10
 
     @property
     def vfov_deg(self) -> float:
@@ -68,7 +70,7 @@ class StyleSpec:
     ambient: float
     diffuse: float
     hfov_deg: float = 82.0
-    yaw_deg: float = 35.0
+    yaw_deg: float = 15.0
     density: tuple[int, int] = (25, 45)
 
 
@@ -86,7 +88,7 @@ STYLES: dict[str, StyleSpec] = {
     "unseen_objects": StyleSpec(("sphere", "wall", "capsule"), ((0.55, 0.5, 0.4), (0.3, 0.5, 0.5),
                                                                 (0.6, 0.35, 0.5)),
                                 "noise", (0.7, 0.62, 0.45), "sand", (0.2, -0.8, 0.6),
-                                (0.9, 0.9, 1.0), 0.4, 0.5, hfov_deg=100.0, yaw_deg=45.0,
+                                (0.9, 0.9, 1.0), 0.4, 0.5, hfov_deg=110.0, yaw_deg=25.0,
                                 density=(20, 35)),
 }
 
@@ -213,14 +215,17 @@ def render_rig(
     spec = STYLES[scene.style]
     out: list[tuple[NDArray[np.uint8], NDArray[np.float32]]] = []
     proj = pb.computeProjectionMatrixFOV(rig.vfov_deg, rig.width / rig.height, NEAR_M, FAR_M)
-    body = _rot_z(yaw_rad)
+    # the rig is rigid: body attitude = yaw then pitch (positive pitch = nose down, about
+    # body y), cameras yawed +-yaw_deg inside the body frame
     cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    body = _rot_z(yaw_rad) @ np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    up = body @ np.array([0.0, 0.0, 1.0])
     for side in (1.0, -1.0):  # left camera yawed toward +y, right toward -y
         cam_yaw = side * math.radians(rig.yaw_deg)
-        fwd_b = np.array([math.cos(cam_yaw) * cp, math.sin(cam_yaw) * cp, -sp])
+        fwd_b = np.array([math.cos(cam_yaw), math.sin(cam_yaw), 0.0])
         eye = position_enu_m + body @ np.array([0.0, side * rig.baseline_m / 2, 0.0])
         fwd = body @ fwd_b
-        view = pb.computeViewMatrix(eye.tolist(), (eye + fwd).tolist(), [0, 0, 1])
+        view = pb.computeViewMatrix(eye.tolist(), (eye + fwd).tolist(), up.tolist())
         _, _, rgba, zbuf, _ = pb.getCameraImage(
             rig.width, rig.height, view, proj, renderer=pb.ER_TINY_RENDERER,
             lightDirection=list(spec.light_dir), lightColor=list(spec.light_color),

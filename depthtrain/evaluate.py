@@ -1,0 +1,234 @@
+"""Our Table II: the depth network on seen and unseen simulated test sets, mono and refined.
+
+Rows: the LWA model (shipped weights), the same encoder with the 3x3-conv decoder (Fig. 2b,
+trained with the same data, steps and seed), and the trivial baseline (each image's own
+median ground-truth depth as a constant image - an oracle for the scale, so it is a
+demanding floor for AbsRel).
+Columns: seen / unseen-texture / unseen-objects (+FOV) test sets; delta1..3, AbsRel, RMSE on
+valid pixels (ground truth > 0 and <= MAX_DEPTH_M); "mono" and "with refinement" (the stack's
+refinement, depthtrain.refinement). Inference times of both rig images in one batch, and the
+decoder cost table (depthtrain.cost). Written as markdown to docs/depth.md.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from avoidance.depthnet.checkpoint import default_weights_path
+from avoidance.depthnet.estimator import CnnDepthEstimator
+from avoidance.depthnet.metrics import DepthMetrics, depth_metrics, mean_metrics
+from avoidance.depthnet.model import DepthNet, preset_config
+from depthtrain.cost import decoder_flops, layer_costs
+from depthtrain.data import DepthSet
+from depthtrain.errors import DatasetError
+from depthtrain.generate import GenConfig, generate_all
+from depthtrain.refinement import StackRefiner
+from depthtrain.scenes import FAR_M, STYLES, RigGeometry
+
+MAX_DEPTH_M = FAR_M
+TEST_SPLITS = ("test_seen", "test_unseen_texture", "test_unseen_objects")
+SPLIT_TITLES = {
+    "test_seen": "Seen (forest, urban)",
+    "test_unseen_texture": "Unseen textures + light",
+    "test_unseen_objects": "Unseen objects + 110° FOV",
+}
+
+
+def rig_for_split(split: str, width: int, height: int) -> RigGeometry:
+    style = {"test_unseen_objects": "unseen_objects"}.get(split, "forest")
+    spec = STYLES[style]
+    return RigGeometry(width=width, height=height, hfov_deg=spec.hfov_deg, yaw_deg=spec.yaw_deg)
+
+
+def evaluate_set(
+    data: DepthSet, estimator: CnnDepthEstimator | None, rig: RigGeometry, refine: bool
+) -> dict[str, object]:
+    """Per-image mean metrics over a set of pairs; estimator None -> median baseline."""
+    mono_m: list[DepthMetrics] = []
+    ref_m: list[DepthMetrics] = []
+    refiner = StackRefiner(rig) if refine and estimator is not None else None
+    pairs = sorted(set(data.pair.tolist()))
+    for p in pairs:
+        idx = np.nonzero(data.pair == p)[0]
+        if len(idx) != 2:
+            raise DatasetError(f"pair {p} of {data.style} has {len(idx)} images, expected 2")
+        idx = idx[np.argsort(data.camera[idx])]
+        gts = [data.depth[i] for i in idx]
+        if estimator is None:
+            preds = []
+            for g in gts:
+                v = g[(g > 0) & (g <= MAX_DEPTH_M)]
+                preds.append(np.full(g.shape, float(np.median(v)) if v.size else 1.0, np.float32))
+        else:
+            preds = estimator.estimate_batch([data.rgb[i] for i in idx])
+        for pr, g in zip(preds, gts, strict=True):
+            if np.any((g > 0) & (g <= MAX_DEPTH_M)):
+                mono_m.append(depth_metrics(pr, g, max_depth_m=MAX_DEPTH_M))
+        if refiner is not None:
+            rl, rr = refiner.refine_pair((data.rgb[idx[0]], data.rgb[idx[1]]), (preds[0], preds[1]))
+            for pr, g in zip((rl, rr), gts, strict=True):
+                if np.any((g > 0) & (g <= MAX_DEPTH_M)):
+                    ref_m.append(depth_metrics(pr, g, max_depth_m=MAX_DEPTH_M))
+    out: dict[str, object] = {"mono": mean_metrics(mono_m).as_dict(), "images": len(mono_m)}
+    if refiner is not None:
+        out["refined"] = mean_metrics(ref_m).as_dict()
+        out["refine_updated_pairs"] = refiner.n_updated
+        out["refine_skipped_pairs"] = refiner.n_skipped
+    return out
+
+
+def time_pair_ms(est: CnnDepthEstimator, width: int, height: int, reps: int = 30) -> float:
+    rng = np.random.default_rng(0)
+    imgs = [rng.integers(0, 256, (height, width, 3), dtype=np.uint8) for _ in range(2)]
+    for _ in range(5):
+        est.estimate_batch(imgs)
+    ts = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        est.estimate_batch(imgs)
+        ts.append(time.perf_counter() - t0)
+    ts.sort()
+    return 1000.0 * ts[len(ts) // 2]
+
+
+def run_evaluation(
+    run_dir: Path, weights: Path | None, doc: Path | None, log: Callable[[str], None] = print,
+    threads: int = 2,
+) -> dict[str, object]:
+    torch.set_num_threads(threads)
+    weights = weights or default_weights_path()
+    conv_w = run_dir / "depthnet_small_conv.pt"
+    models: dict[str, CnnDepthEstimator | None] = {"ours": CnnDepthEstimator(weights)}
+    if conv_w.is_file():
+        models["conv3x3"] = CnnDepthEstimator(conv_w)
+    else:
+        log(f"no 3x3-conv-decoder checkpoint at {conv_w}: that row is left out")
+    models["median"] = None
+    report: dict[str, object] = {"weights": str(weights), "max_depth_m": MAX_DEPTH_M,
+                                 "meta": models["ours"].meta if models["ours"] else {}}
+    tables: dict[str, object] = {}
+    for w, h in ((160, 120), (320, 240)):
+        gen = GenConfig(width=w, height=h)
+        paths = generate_all(gen, run_dir / "data", log=log, only=TEST_SPLITS)
+        res: dict[str, object] = {}
+        for split in TEST_SPLITS:
+            data = DepthSet.load(paths[split])
+            rig = rig_for_split(split, w, h)
+            res[split] = {}
+            for name, est in models.items():
+                t0 = time.perf_counter()
+                r = evaluate_set(data, est, rig, refine=True)
+                res[split][name] = r  # type: ignore[index]
+                log(f"{w}x{h} {split} {name}: {json.dumps(r)} ({time.perf_counter() - t0:.0f}s)")
+        tables[f"{w}x{h}"] = res
+    report["tables"] = tables
+    timing: dict[str, float] = {}
+    for name, est in models.items():
+        if est is None:
+            continue
+        timing[f"{name}_160x120_ms"] = time_pair_ms(est, 160, 120)
+        timing[f"{name}_320x240_resized_ms"] = time_pair_ms(est, 320, 240)
+        native = CnnDepthEstimator(est.weights_path, native=True)
+        timing[f"{name}_320x240_native_ms"] = time_pair_ms(native, 320, 240)
+    report["timing_ms"] = timing
+    log(f"timing: {timing}")
+    lcs = layer_costs([(48, 30, 40), (64, 30, 40), (64, 60, 80)])
+    report["layer_costs"] = [lc.__dict__ for lc in lcs]
+    dec = {d: decoder_flops(DepthNet(preset_config("small", d)), 120, 160) for d in ("lwa", "conv")}
+    report["model_flops_160x120"] = dec
+    report["host"] = f"{platform.processor() or platform.machine()}, torch {torch.__version__}, " \
+                     f"{threads} threads"
+    if doc is not None:
+        doc.write_text(render_markdown(report))
+        log(f"wrote {doc}")
+    return report
+
+
+def _row(name: str, cells: list[dict[str, float]]) -> str:
+    parts = [name]
+    for m in cells:
+        parts += [f"{m['delta1']:.3f}", f"{m['abs_rel']:.3f}", f"{m['rmse_m']:.2f}"]
+    return "| " + " | ".join(parts) + " |"
+
+
+def render_markdown(rep: dict[str, object]) -> str:
+    tables = rep["tables"]
+    assert isinstance(tables, dict)
+    names = {"ours": "Ours (LWA decoder)", "conv3x3": "3x3-conv decoder (Fig. 2b)",
+             "median": "Median-depth baseline"}
+    lines = [
+        "# Monocular depth network: our Table II",
+        "",
+        "Generated by `ci/eval_depth` (depthtrain/evaluate.py); do not edit by hand.",
+        "",
+        f"Weights: `{Path(str(rep['weights'])).name}`, trained: {json.dumps(rep['meta'])}.",
+        f"Host: {rep['host']}. Valid pixels: ground truth > 0 and <= {rep['max_depth_m']:.0f} m. "
+        "Metrics are per-image means (eq. 7). Test sets are simulated (depthtrain/scenes.py): "
+        "seen = the training styles on held-out worlds; unseen = new textures/palettes and light, "
+        "or new obstacle families (spheres, thin walls, capsules) seen through the 110° flight "
+        "rig. The median baseline is each image's own ground-truth median (an oracle scale).",
+        "",
+        "\"With refinement\" = the stack's refinement (avoidance.pipeline: SGBM on the overlap "
+        "strip, SLICO superpixels, reliable points, 50 % rule, OLS s/t) with a fresh state per "
+        "pair. At 320x240 the network runs at its training resolution (160x120) and its depth is "
+        "up-sampled; stereo runs at 320x240.",
+        "",
+    ]
+    for res_name, res in tables.items():
+        splits = list(res)
+        head = "| Model | " + " | ".join(
+            f"{SPLIT_TITLES[s]} δ1 | AbsRel | RMSE (m)" for s in splits) + " |"
+        sep = "|" + "---|" * (1 + 3 * len(splits))
+        for kind in ("mono", "refined"):
+            lines += [f"## {res_name}, {'mono only' if kind == 'mono' else 'with refinement'}",
+                      "", head, sep]
+            for name in res[splits[0]]:
+                if kind == "refined" and name == "median":
+                    continue
+                cells = [res[s][name][kind] for s in splits]
+                lines.append(_row(names.get(name, name), cells))
+            if kind == "refined":
+                upd = [f"{res[s]['ours'].get('refine_updated_pairs', 0)}/"
+                       f"{res[s]['ours'].get('refine_updated_pairs', 0) + res[s]['ours'].get('refine_skipped_pairs', 0)}"
+                       for s in splits]
+                lines += ["", "Pairs where the refinement updated s, t (ours): " + ", ".join(
+                    f"{SPLIT_TITLES[s]} {u}" for s, u in zip(splits, upd, strict=True)) + "."]
+            lines.append("")
+    timing = rep["timing_ms"]
+    assert isinstance(timing, dict)
+    lines += ["## Inference time (both rig images in one batch, median of 30)", "",
+              "| Model | 160x120 | 320x240 (resized to 160x120) | 320x240 native |", "|---|---|---|---|"]
+    for name in ("ours", "conv3x3"):
+        if f"{name}_160x120_ms" in timing:
+            lines.append(f"| {names[name]} | {timing[f'{name}_160x120_ms']:.1f} ms | "
+                         f"{timing[f'{name}_320x240_resized_ms']:.1f} ms | "
+                         f"{timing[f'{name}_320x240_native_ms']:.1f} ms |")
+    lines += ["", "Targets: <= 25 ms at 160x120 and <= 60 ms at 320x240 on 2 CPU cores.", ""]
+    lines += ["## Decoder cost: the paper's f_t against measured FLOPs and time", "",
+              "One decoder layer, FLOPs per image (FlopCounterMode counts conv/matmul "
+              "multiply-adds as 2 FLOPs; element-wise BN/ReLU/gate are not counted), time for a "
+              "batch of 2 (median of 30, 2 threads).", "",
+              "| C x H x W | f_t^conv (paper) | f_t^our (paper) | paper ratio | FLOPs conv | "
+              "FLOPs LWA | measured ratio | ms conv | ms LWA |", "|---|---|---|---|---|---|---|---|---|"]
+    lcs = rep["layer_costs"]
+    assert isinstance(lcs, list)
+    for lc in lcs:
+        lines.append(
+            f"| {lc['channels']}x{lc['height']}x{lc['width']} | {lc['paper_conv'] / 1e6:.1f} M | "
+            f"{lc['paper_our'] / 1e6:.1f} M | {lc['paper_conv'] / lc['paper_our']:.2f} | "
+            f"{lc['flops_conv'] / 1e6:.1f} M | {lc['flops_lwa'] / 1e6:.1f} M | "
+            f"{lc['flops_conv'] / lc['flops_lwa']:.2f} | {lc['ms_conv']:.2f} | {lc['ms_lwa']:.2f} |")
+    mf = rep["model_flops_160x120"]
+    assert isinstance(mf, dict)
+    lines += ["", "Whole small model at 160x120, per image: "
+              f"LWA {mf['lwa'][0] / 1e6:.0f} MFLOPs (decoder layers {mf['lwa'][1] / 1e6:.1f} M), "
+              f"3x3-conv {mf['conv'][0] / 1e6:.0f} MFLOPs (decoder layers {mf['conv'][1] / 1e6:.1f} M).",
+              ""]
+    return "\n".join(lines)

@@ -1,0 +1,64 @@
+"""The stack's depth refinement (avoidance.pipeline) applied to stored test pairs.
+
+Evaluation "with refinement" runs exactly what flies: ``AvoidancePipeline.perceive`` with the
+rig's calibration (``RigCalibration.symmetric`` of the geometry the pair was rendered with),
+StereoSGBM on the overlap strip, SLICO superpixels, reliable points, the 50 % rule and the OLS
+fit of eq. 3. The mono depth is the network's (computed once, handed in through a
+pass-through estimator). Each pair gets a fresh (s, t) state (Table II is per image, not a
+flight): the first accepted update initialises the filter, so the result is that pair's own
+fit; when the update is skipped (too few reliable points) the mono depth is used unchanged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
+from avoidance.calibration import RigCalibration
+from avoidance.config import StackConfig
+from avoidance.pipeline import AvoidancePipeline
+from avoidance.refine import ScaleOffsetFilter
+from depthtrain.scenes import RigGeometry
+
+F32 = NDArray[np.float32]
+
+
+class _Given:
+    """MonoDepthEstimator that returns precomputed depth images."""
+
+    name = "given"
+
+    def __init__(self) -> None:
+        self.mono: dict[int, F32] = {}
+
+    def estimate(
+        self, rgb: Mapping[int, np.ndarray], depth: Mapping[int, np.ndarray] | None
+    ) -> dict[int, np.ndarray]:
+        return {c: self.mono[c] for c in rgb}
+
+
+class StackRefiner:
+    """Refine a pair's mono depth with the stack's own refinement (one rig geometry)."""
+
+    def __init__(self, rig: RigGeometry, cfg: StackConfig | None = None) -> None:
+        self.cfg = cfg or StackConfig()
+        calib = RigCalibration.symmetric(rig.width, rig.height, rig.hfov_deg, rig.yaw_deg,
+                                         rig.baseline_m, name="depthtrain")
+        self._given = _Given()
+        self.pipeline = AvoidancePipeline(calib, self.cfg, self._given)
+        self.n_updated = 0
+        self.n_skipped = 0
+
+    def refine_pair(
+        self, rgb: tuple[NDArray[np.uint8], NDArray[np.uint8]], mono: tuple[F32, F32]
+    ) -> tuple[F32, F32]:
+        self._given.mono = {0: mono[0], 1: mono[1]}
+        self.pipeline.filter = ScaleOffsetFilter(self.cfg.refine)
+        per = self.pipeline.perceive({0: rgb[0], 1: rgb[1]}, None, 0)
+        if per.update is not None and per.update.updated:
+            self.n_updated += 1
+        else:
+            self.n_skipped += 1
+        return per.refined_m[0], per.refined_m[1]
