@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import struct
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -69,7 +70,17 @@ F_OK, F_OFF, F_STUCK, F_GARBAGE = (
 
 HEADING_PERIOD_NS = 100_000_000  # emulated heading sensor (stands in for the magnetometer)
 IDLE_THRUST = 0.0  # armed on the ground, not taking off
-SIGNING_EPOCH_OFFSET = 34_715_520_000_000  # 2026-01-01 in MAVLink signing units (10 us since 2015)
+MAVLINK_SIGNING_EPOCH_UNIX_S = 1_420_070_400  # 2015-01-01T00:00:00Z
+
+
+def signing_timestamp_now() -> int:
+    """MAVLink 2 signing timestamp (10 us units since 2015) from the wall clock.
+
+    The one wall-clock value in the emulator: receivers accept a new signed stream only
+    when its timestamp is within a minute of their own clock (MAVLink signing spec), so a
+    sim-time timestamp would be refused by real tools.  It only affects signature bytes.
+    """
+    return int((time.time() - MAVLINK_SIGNING_EPOCH_UNIX_S) * 100_000)
 
 COUNTER_NAMES = (
     "messages_received",
@@ -98,6 +109,7 @@ class Autopilot:
         self._failure_handlers: dict[int, FailureHandler] = {}
         self._stuck: dict[int, Any] = {}
         self.time_ns: int = int(sim.time_ns)
+        self._text_id = 0
 
         qp = sim.quad.params
         pos_flu = np.asarray(qp.motor_positions_flu_m, dtype=float)
@@ -142,7 +154,7 @@ class Autopilot:
             for i, lc in enumerate(config.links):
                 link = UdpLink(
                     lc, config.system_id, config.component_id, key, i,
-                    SIGNING_EPOCH_OFFSET + self.time_ns // 10_000, record=self._record_out,
+                    signing_timestamp_now(), record=self._record_out,
                 )
                 self.links[lc.name] = link
                 base = tm.ONBOARD_RATES_HZ if lc.mode == "onboard" else tm.NORMAL_RATES_HZ
@@ -400,9 +412,18 @@ class Autopilot:
     # ------------------------------------------------------------------ events / out
     def _emit(self, t: int, text: str, severity: int = SEV_INFO) -> None:
         self.events.append((t, text))
-        msg = M.MAVLink_statustext_message(severity, text.encode()[:50])
+        raw = text.encode("utf-8", errors="replace")
+        if len(raw) <= 50:
+            msgs = [M.MAVLink_statustext_message(severity, raw)]
+        else:  # MAVLink 2 STATUSTEXT chunking (id != 0, chunk_seq), as PX4 sends long texts
+            self._text_id = self._text_id % 65535 + 1
+            msgs = [
+                M.MAVLink_statustext_message(severity, raw[i : i + 50], self._text_id, k)
+                for k, i in enumerate(range(0, len(raw), 50))
+            ]
         for link in self.links.values():
-            link.send(msg)
+            for msg in msgs:
+                link.send(msg)
 
     def _record_out(self, buf: bytes) -> None:
         if self.tlog is not None:
@@ -538,7 +559,7 @@ class Autopilot:
             self.params.set(name, value, int(msg.param_type))
         except ParamError as exc:
             self.counters["invalid_fields"] += 1
-            self._emit(self.time_ns, f"Param refused: {exc}"[:50], SEV_WARNING)
+            self._emit(self.time_ns, f"Param set refused: {exc}", SEV_WARNING)
         link.send(self._param_value(name))  # PX4 answers with the (possibly unchanged) value
 
     # --- offboard setpoints
@@ -705,7 +726,7 @@ class Autopilot:
             try:
                 ok = bool(handler(unit, ftype, inst))
             except Exception as exc:  # a handler bug must not take the autopilot down
-                self._emit(t, f"Failure injection unit {unit} failed: {exc}"[:50], SEV_CRITICAL)
+                self._emit(t, f"Failure injection unit {unit} failed: {exc}", SEV_CRITICAL)
                 return FAILED
             if ok:
                 self._emit(t, f"Failure injected: unit {unit} type {ftype}", SEV_WARNING)

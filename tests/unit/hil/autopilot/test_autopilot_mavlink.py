@@ -1,0 +1,195 @@
+"""MAVLink behaviour against a real UDP client, in lockstep (sim-time waits)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from conftest import Factory
+from pymavlink.dialects.v20 import common as mavlink
+
+from hil.autopilot.modes import encode_custom_mode
+from hil.autopilot.telemetry import param_wire_value
+
+M = mavlink
+ARM = M.MAV_CMD_COMPONENT_ARM_DISARM
+VEL_ONLY = 0b0000_1101_1100_0111
+
+
+def _count(client, name: str) -> int:
+    return sum(1 for m in client.received if m.get_type() == name)
+
+
+def test_heartbeat_and_onboard_rates(make_ap: Factory) -> None:
+    ap, c = make_ap()
+    assert ap.links["offboard"].local_port > 0
+    c.step(250)  # one second
+    hb = c.last["HEARTBEAT"]
+    assert (hb.type, hb.autopilot) == (M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4)
+    assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb.custom_mode == encode_custom_mode("AUTO.LOITER")
+    c.received.clear()
+    c.step(250)
+    assert _count(c, "HEARTBEAT") == 1
+    assert 29 <= _count(c, "LOCAL_POSITION_NED") <= 31
+    assert 49 <= _count(c, "ATTITUDE_QUATERNION") <= 51
+    lp = c.last["LOCAL_POSITION_NED"]
+    assert lp.time_boot_ms <= ap.time_boot_ms and ap.time_boot_ms - lp.time_boot_ms < 40
+    for name in ("GLOBAL_POSITION_INT", "ALTITUDE", "EXTENDED_SYS_STATE", "SYS_STATUS", "SYSTEM_TIME",
+                 "ESTIMATOR_STATUS", "POSITION_TARGET_LOCAL_NED"):
+        assert name in c.last, name
+    assert c.last["EXTENDED_SYS_STATE"].landed_state == M.MAV_LANDED_STATE_ON_GROUND
+    gp = c.last["GLOBAL_POSITION_INT"]
+    assert abs(gp.lat / 1e7 - ap.cfg.home_lat_deg) < 1e-5
+
+
+def test_message_interval_request_message_timesync(make_ap: Factory) -> None:
+    ap, c = make_ap()
+    assert c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 100_000) == M.MAV_RESULT_ACCEPTED
+    assert c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, -1) == M.MAV_RESULT_ACCEPTED
+    c.received.clear()
+    c.step(250)
+    assert 9 <= _count(c, "LOCAL_POSITION_NED") <= 11
+    assert _count(c, "ATTITUDE") == 0
+    assert c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == M.MAV_RESULT_ACCEPTED
+    av = c.last["AUTOPILOT_VERSION"]
+    assert av.capabilities & M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    assert av.capabilities & M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    assert c.command(M.MAV_CMD_REQUEST_MESSAGE, 99_999) == M.MAV_RESULT_UNSUPPORTED
+    c.send(M.MAVLink_timesync_message(0, 12345))
+    c.service()
+    ts = c.last["TIMESYNC"]
+    assert ts.ts1 == 12345 and ts.tc1 == ap.time_ns
+
+
+def test_unsupported_and_other_target(make_ap: Factory) -> None:
+    ap, c = make_ap()
+    assert c.command(M.MAV_CMD_DO_SET_SERVO, 1, 1500) == M.MAV_RESULT_UNSUPPORTED
+    assert ap.counters["unsupported_commands"] == 1
+    c.step(250 * 3)
+    assert c.command(ARM, 1, target=(42, 1)) is None  # another system's: silently ignored
+    assert ap.counters["other_target"] == 1 and not ap.armed
+
+
+def test_param_protocol(make_ap: Factory) -> None:
+    ap, c = make_ap()
+    c.send(M.MAVLink_param_request_list_message(1, 1))
+    c.service()
+    values = [m for m in c.received if m.get_type() == "PARAM_VALUE"]
+    assert len(values) == len(ap.params) == values[0].param_count
+    assert sorted(v.param_index for v in values) == list(range(len(ap.params)))
+    c.send(M.MAVLink_param_request_read_message(1, 1, b"MPC_TKO_SPEED", -1))
+    c.service()
+    assert c.last["PARAM_VALUE"].param_id == "MPC_TKO_SPEED" and c.last["PARAM_VALUE"].param_value == 1.5
+    # float set
+    pv = c.set_param("MPC_XY_VEL_MAX", 5.0, M.MAV_PARAM_TYPE_REAL32)
+    assert pv is not None and pv.param_value == 5.0 and ap.params["MPC_XY_VEL_MAX"] == 5.0
+    # int set, PX4 byte-wise encoding
+    pv = c.set_param("COM_OBL_RC_ACT", param_wire_value(4, M.MAV_PARAM_TYPE_INT32), M.MAV_PARAM_TYPE_INT32)
+    assert pv is not None and ap.params["COM_OBL_RC_ACT"] == 4
+    # refused: wrong type, out of range, NaN -> PARAM_VALUE with the unchanged value
+    pv = c.set_param("MPC_XY_VEL_MAX", 6.0, M.MAV_PARAM_TYPE_INT32)
+    assert pv is not None and pv.param_value == 5.0 and ap.params["MPC_XY_VEL_MAX"] == 5.0
+    pv = c.set_param("MPC_XY_VEL_MAX", 500.0, M.MAV_PARAM_TYPE_REAL32)
+    assert pv is not None and pv.param_value == 5.0
+    pv = c.set_param("MPC_XY_VEL_MAX", math.nan, M.MAV_PARAM_TYPE_REAL32)
+    assert ap.params["MPC_XY_VEL_MAX"] == 5.0
+    assert "out of range" in "".join(c.texts)
+
+
+def test_preflight_checks_and_force_arm(make_ap: Factory) -> None:
+    ap, c = make_ap()
+    c.step(5)
+    assert c.command(ARM, 1) == M.MAV_RESULT_DENIED  # estimator not converged yet
+    assert any("Preflight Fail" in t for t in c.texts) and not ap.armed
+    c.step(250 * 3)
+    assert c.command(ARM, 1) == M.MAV_RESULT_ACCEPTED and ap.armed
+    assert c.command(ARM, 0) == M.MAV_RESULT_ACCEPTED and not ap.armed
+    ap2, c2 = make_ap(seed=1)
+    c2.step(5)
+    assert c2.command(ARM, 1, 21196) == M.MAV_RESULT_ACCEPTED and ap2.armed  # PX4's force value
+
+
+def test_inject_failure_gated_and_gps_loss_blocks_arming(make_ap: Factory) -> None:
+    ap, c = make_ap()
+    inj = M.MAV_CMD_INJECT_FAILURE
+    assert c.command(inj, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OFF, 0) == M.MAV_RESULT_DENIED
+    calls: list[tuple[int, int, float]] = []
+    ap.register_failure_unit(200, lambda u, t, p3: calls.append((u, t, p3)) or t == 1)
+    c.set_param("SYS_FAILURE_EN", param_wire_value(1, M.MAV_PARAM_TYPE_INT32), M.MAV_PARAM_TYPE_INT32)
+    assert c.command(inj, 200, 1, 2) == M.MAV_RESULT_ACCEPTED and calls == [(200, 1, 2.0)]
+    assert c.command(inj, 200, 5, 0) == M.MAV_RESULT_UNSUPPORTED
+    assert c.command(inj, 777, 1, 0) == M.MAV_RESULT_UNSUPPORTED
+    assert c.command(inj, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OFF, 0) == M.MAV_RESULT_ACCEPTED
+    c.step(250 * 3)
+    assert not ap.health.gps_ok
+    assert c.command(ARM, 1) == M.MAV_RESULT_DENIED
+    assert not c.last["SYS_STATUS"].onboard_control_sensors_health & M.MAV_SYS_STATUS_SENSOR_GPS
+    assert c.command(inj, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OK, 0) == M.MAV_RESULT_ACCEPTED
+    c.step(250 * 2)
+    assert c.command(ARM, 1) == M.MAV_RESULT_ACCEPTED
+
+
+def _takeoff(ap, c, alt: float = 2.0) -> None:
+    c.step(250 * 3)
+    c.set_param("MIS_TAKEOFF_ALT", alt, M.MAV_PARAM_TYPE_REAL32)
+    assert c.command(ARM, 1) == M.MAV_RESULT_ACCEPTED
+    assert c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == M.MAV_RESULT_ACCEPTED
+    c.wait(lambda: ap.mode == "AUTO.LOITER", 10.0, "takeoff complete")
+
+
+def test_offboard_rules_and_loss_failsafe(make_ap: Factory) -> None:
+    ap, c = make_ap(params={"COM_OBL_RC_ACT": 4.0, "COM_OF_LOSS_T": 0.5})
+    _takeoff(ap, c)
+    set_mode = M.MAV_CMD_DO_SET_MODE
+    assert c.command(set_mode, 1, 6, 0) == M.MAV_RESULT_TEMPORARILY_REJECTED  # no setpoints yet
+    c.send(M.MAVLink_set_position_target_local_ned_message(
+        ap.time_boot_ms, 1, 1, M.MAV_FRAME_BODY_NED, VEL_ONLY, 0, 0, 0, 1.0, 0, 0, 0, 0, 0, 0, 0))
+    c.service()
+    # MAVSDK's pattern: one setpoint, then start offboard
+    assert c.command(set_mode, 1, 6, 0) == M.MAV_RESULT_ACCEPTED and ap.mode == "OFFBOARD"
+    # BODY_NED velocity is rotated by the current yaw
+    yaw = ap.estimate.yaw
+    assert np.allclose(ap.offboard_sp.velocity[0:2], [math.cos(yaw), math.sin(yaw)], atol=1e-6)
+    c.step(int(250 * 0.4))
+    assert ap.mode == "OFFBOARD"
+    c.step(int(250 * 0.2))  # stream silent > COM_OF_LOSS_T -> COM_OBL_RC_ACT=4 (Land)
+    assert ap.mode == "AUTO.LAND"
+    assert any("no offboard signal" in t for t in c.texts)
+    assert c.last["HEARTBEAT"].custom_mode in (encode_custom_mode("AUTO.LAND"), encode_custom_mode("OFFBOARD"))
+    c.wait(lambda: ap.landed, 15.0, "landed")
+    c.wait(lambda: not ap.armed, 3.0, "auto-disarm (COM_DISARM_LAND)")
+
+
+def test_disarm_refused_in_air_and_mode_denials(make_ap: Factory) -> None:
+    ap, c = make_ap(seed=2)
+    _takeoff(ap, c)
+    assert c.command(ARM, 0) == M.MAV_RESULT_DENIED and ap.armed
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 1, 0) == M.MAV_RESULT_TEMPORARILY_REJECTED  # MANUAL: no RC
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 99, 0) == M.MAV_RESULT_DENIED
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 0, 3, 0) == M.MAV_RESULT_DENIED  # not a custom mode
+    assert ap.mode == "AUTO.LOITER"
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 3, 0) == M.MAV_RESULT_ACCEPTED and ap.mode == "POSCTL"
+
+
+def test_signing_rejects_unsigned_state_changes(make_ap: Factory) -> None:
+    key = bytes(range(32))
+    ap, c = make_ap(key=key)  # client does not sign
+    c.step(250 * 3)
+    assert c.command(ARM, 1) is None and not ap.armed
+    assert ap.counters["rejected_unsigned"] == 1
+    c.send(M.MAVLink_param_set_message(1, 1, b"MPC_XY_VEL_MAX", 3.0, M.MAV_PARAM_TYPE_REAL32))
+    c.service()
+    assert ap.params["MPC_XY_VEL_MAX"] == 12.0 and ap.counters["rejected_unsigned"] == 2
+    c.send(M.MAVLink_timesync_message(0, 5))  # not state-changing: allowed unsigned
+    c.service()
+    assert "TIMESYNC" in c.last
+    wrong = make_ap(seed=1, key=key, client_key=bytes(32))[1]
+    wrong.step(250 * 3)
+    assert wrong.command(ARM, 1) is None and not wrong.ap.armed
+    assert wrong.ap.counters["rejected_bad_signature"] == 1
+    good = make_ap(seed=2, key=key, client_key=key)[1]
+    good.step(250 * 3)
+    assert good.command(ARM, 1) == M.MAV_RESULT_ACCEPTED and good.ap.armed
+    assert good.last["HEARTBEAT"]._signed
