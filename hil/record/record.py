@@ -105,6 +105,7 @@ class FlightRecord:
     collisions: list[Collision]
     frames: FrameSets
     summary: dict[str, Any] = field(default_factory=dict)
+    est_origin_enu: FloatArray | None = None  # world ENU of the estimate's local NED origin
     complete: bool = True  # False: the recorder never closed (flight killed)
     source: str = "recorder"  # recorder | bag | jsonl | salvaged-bag
 
@@ -120,6 +121,21 @@ class FlightRecord:
     @property
     def duration_ns(self) -> int:
         return int(self.t_ns[-1] - self.t_ns[0]) if len(self.t_ns) else 0
+
+    def est_position_enu(self, origin_enu: Any = None) -> FloatArray:
+        """The estimated positions in the world frame (ENU m): origin + NED -> ENU.
+
+        ``origin_enu`` overrides the recorded origin; without either the origin is taken as
+        the world origin.
+        """
+        o = self.est_origin_enu if origin_enu is None else np.asarray(origin_enu, dtype=float)
+        e = self.est_position_ned
+        enu = np.stack([e[:, 1], e[:, 0], -e[:, 2]], axis=1) if len(e) else np.zeros((0, 3))
+        o3 = np.zeros(3)
+        if o is not None:
+            a = np.asarray(o, dtype=float).reshape(-1)[:3]
+            o3[: len(a)] = a
+        return enu + o3
 
     def value(self, name: str) -> ValueSeries:
         """The named stack value (empty arrays when the stack never sent it)."""
@@ -143,6 +159,7 @@ class RecordBuilder:
         self.collisions: list[Collision] = []
         self.frames: list[tuple[int, int, tuple[str, ...]]] = []
         self.summary: dict[str, Any] = {}
+        self.origin: list[float] | None = None
         self.closed = False
 
     def add(self, row: dict[str, Any]) -> None:
@@ -162,6 +179,8 @@ class RecordBuilder:
             )
         elif k == "frames":
             self.frames.append((int(row["seq"]), int(row["t"]), tuple(row["images"])))
+        elif k == "origin":
+            self.origin = [float(x) for x in row["p"]]
         elif k == "summary":
             self.summary = dict(row["summary"] or {})
         elif k == "close":
@@ -216,6 +235,7 @@ class RecordBuilder:
                 images=[f[2] for f in fr],
             ),
             summary=self.summary,
+            est_origin_enu=None if self.origin is None else np.array(self.origin),
             complete=self.closed if complete is None else complete,
             source=source,
         )
@@ -360,6 +380,10 @@ def _rows_from_bag(msgs: Iterable[tuple[str, int, Any]]) -> Iterator[dict[str, A
         elif topic == tp.TOPIC_FRAME_SET:
             d = json.loads(msg.data)
             yield {"k": "frames", "t": d["capture_ns"], "seq": d["seq"], "images": d["images"]}
+        elif topic == tp.TOPIC_TF_STATIC:
+            o = tp.parse_origin_tf(msg)
+            if o is not None:
+                yield {"k": "origin", "t": t, "p": o.tolist()}
         elif topic == tp.TOPIC_SUMMARY:
             yield {"k": "summary", "summary": json.loads(msg.data)}
     for ts, (p, v, q) in truth.items():
@@ -372,7 +396,7 @@ def _rows_from_bag(msgs: Iterable[tuple[str, int, Any]]) -> Iterator[dict[str, A
 
 _NON_IMAGE = {
     tp.TOPIC_ODOM_TRUTH, tp.TOPIC_ODOM_EST, tp.TOPIC_CLEARANCE, tp.TOPIC_SETPOINT_MAV,
-    tp.TOPIC_EVENTS, tp.TOPIC_COLLISIONS, tp.TOPIC_FRAME_SET, tp.TOPIC_SUMMARY,
+    tp.TOPIC_EVENTS, tp.TOPIC_COLLISIONS, tp.TOPIC_FRAME_SET, tp.TOPIC_SUMMARY, tp.TOPIC_TF_STATIC,
 }
 
 

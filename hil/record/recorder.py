@@ -50,6 +50,7 @@ _FIXED_TOPICS = (
     (tp.TOPIC_EVENTS, tp.T_STRING),
     (tp.TOPIC_COLLISIONS, tp.T_STRING),
     (tp.TOPIC_SUMMARY, tp.T_STRING),
+    (tp.TOPIC_TF_STATIC, tp.T_TF),
 )
 
 
@@ -69,6 +70,7 @@ class FlightRecorder:
         depth: bool = False,
         compress: bool = True,
         flush_interval_ns: int = 1_000_000_000,
+        estimate_origin_enu: Any = None,
     ) -> None:
         self.out_dir = Path(out_dir)
         self.bag_dir = self.out_dir / BAG_DIR
@@ -99,6 +101,8 @@ class FlightRecorder:
         self._max_t_ns = 0
         self._closed_record: FlightRecord | None = None
         self._row({"k": "open", "format": SIDECAR_FORMAT, "images": images, "depth": depth})
+        if estimate_origin_enu is not None:
+            self.set_estimate_origin(estimate_origin_enu)
 
     # ------------------------------------------------------------------ plumbing
 
@@ -142,6 +146,16 @@ class FlightRecorder:
             self._side.flush()
 
     # ------------------------------------------------------------------ samples
+
+    def set_estimate_origin(self, origin_enu: Any, t_ns: int = 0) -> None:
+        """Where the autopilot's local NED origin is in the world (ENU m), for the report and
+        ``/tf_static`` (map -> odom). The last call wins."""
+        t = tp.check_time_ns(t_ns, "set_estimate_origin t_ns")
+        o = tp.vec(origin_enu, 3, "estimate origin_enu")
+        with self._lock:
+            self._check_open()
+            self._row({"k": "origin", "t": t, "p": o.tolist()})
+            self._write(tp.TOPIC_TF_STATIC, t, tp.origin_tf(t, o), tp.T_TF)
 
     def add_state(
         self,

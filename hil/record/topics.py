@@ -10,10 +10,14 @@ Choices (documented here, pinned by tests/unit/hil/record):
 - ``/odom/truth`` (nav_msgs/Odometry): frame ``map``, child ``base_link``; pose = true position
   ENU and attitude body FLU -> ENU; twist = true velocity expressed in ``base_link`` (FLU), as
   REP-105 asks of Odometry twists; angular velocity is not recorded (zeros).
-- ``/odom/estimate`` (nav_msgs/Odometry): the autopilot's estimate, frame ``map``, child
+- ``/odom/estimate`` (nav_msgs/Odometry): the autopilot's estimate, frame ``odom`` (its local
+  NED frame as ENU: origin where the autopilot initialised, as PX4's EKF origin), child
   ``base_link_est``; pose = estimated position (NED -> ENU), orientation = the estimated yaw
   only (roll = pitch = 0, yaw NED -> ENU); twist = estimated velocity rotated into that
   yaw-only body frame.
+- ``/tf_static`` (tf2_msgs/TFMessage): ``map`` -> ``odom``, the estimate's origin in the world,
+  when the harness gives it (:meth:`FlightRecorder.set_estimate_origin`), so Foxglove draws
+  truth and estimate in one frame.
 - ``/truth/min_clearance`` (std_msgs/Float64): metres to the nearest obstacle.
 - Images: ``/camera/{left,right}/image_raw`` (sensor_msgs/Image ``rgb8``) and
   ``/camera/{left,right}/depth`` (``32FC1`` z-depth metres), frame ids
@@ -66,6 +70,7 @@ T_IMAGE = "sensor_msgs/msg/Image"
 T_TWIST = "geometry_msgs/msg/TwistStamped"
 T_STRING = "std_msgs/msg/String"
 T_FLOAT = "std_msgs/msg/Float64"
+T_TF = "tf2_msgs/msg/TFMessage"
 
 TOPIC_ODOM_TRUTH = "/odom/truth"
 TOPIC_ODOM_EST = "/odom/estimate"
@@ -77,8 +82,10 @@ TOPIC_VALUES_PREFIX = "/stack/values/"
 TOPIC_EVENTS = "/events"
 TOPIC_COLLISIONS = "/collisions"
 TOPIC_SUMMARY = "/flight/summary"
+TOPIC_TF_STATIC = "/tf_static"
 
 FRAME_MAP = "map"
+FRAME_ODOM = "odom"
 FRAME_BODY = "base_link"
 FRAME_BODY_EST = "base_link_est"
 
@@ -109,6 +116,9 @@ _TwistStamped = TYPESTORE.types[T_TWIST]
 _Image = TYPESTORE.types[T_IMAGE]
 _String = TYPESTORE.types[T_STRING]
 _Float64 = TYPESTORE.types[T_FLOAT]
+_TFMessage = TYPESTORE.types[T_TF]
+_TransformStamped = TYPESTORE.types["geometry_msgs/msg/TransformStamped"]
+_Transform = TYPESTORE.types["geometry_msgs/msg/Transform"]
 
 
 def value_topic(name: str) -> str:
@@ -156,11 +166,11 @@ def _rot_z(yaw: float) -> FloatArray:
 
 
 def _odometry(
-    t_ns: int, child: str, p_enu: FloatArray, q_xyzw: FloatArray, v_body: FloatArray
+    t_ns: int, frame: str, child: str, p_enu: FloatArray, q_xyzw: FloatArray, v_body: FloatArray
 ) -> Any:
     zeros36 = np.zeros(36, dtype=np.float64)
     return _Odometry(
-        header=_header(t_ns, FRAME_MAP),
+        header=_header(t_ns, frame),
         child_frame_id=child,
         pose=_PoseWithCov(
             pose=_Pose(
@@ -183,14 +193,14 @@ def _odometry(
 
 def truth_odometry(t_ns: int, p_enu: FloatArray, v_enu: FloatArray, q_xyzw: FloatArray) -> Any:
     r = quat_xyzw_to_matrix(q_xyzw)
-    return _odometry(t_ns, FRAME_BODY, p_enu, q_xyzw, r.T @ v_enu)
+    return _odometry(t_ns, FRAME_MAP, FRAME_BODY, p_enu, q_xyzw, r.T @ v_enu)
 
 
 def estimate_odometry(t_ns: int, p_ned: FloatArray, v_ned: FloatArray, yaw_ned: float) -> Any:
     yaw_enu = yaw_ned_to_enu(yaw_ned)
     q = np.array([0.0, 0.0, math.sin(yaw_enu / 2), math.cos(yaw_enu / 2)])
     v_body = _rot_z(yaw_enu).T @ ned_to_enu(v_ned)
-    return _odometry(t_ns, FRAME_BODY_EST, ned_to_enu(p_ned), q, v_body)
+    return _odometry(t_ns, FRAME_ODOM, FRAME_BODY_EST, ned_to_enu(p_ned), q, v_body)
 
 
 def _pose_arrays(msg: Any) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -217,6 +227,26 @@ def parse_estimate(msg: Any) -> tuple[int, FloatArray, FloatArray, float]:
     v_enu = _rot_z(yaw_enu) @ v_body
     # ned_to_enu is its own inverse.
     return stamp_ns(msg.header), ned_to_enu(p), ned_to_enu(v_enu), yaw_enu_to_ned(yaw_enu)
+
+
+def origin_tf(t_ns: int, origin_enu: FloatArray) -> Any:
+    """``map`` -> ``odom``: where the estimate's local frame sits in the world (no rotation)."""
+    return _TFMessage(transforms=[_TransformStamped(
+        header=_header(t_ns, FRAME_MAP),
+        child_frame_id=FRAME_ODOM,
+        transform=_Transform(
+            translation=_Vector3(x=float(origin_enu[0]), y=float(origin_enu[1]), z=float(origin_enu[2])),
+            rotation=_Quat(x=0.0, y=0.0, z=0.0, w=1.0),
+        ),
+    )])
+
+
+def parse_origin_tf(msg: Any) -> FloatArray | None:
+    for tf in msg.transforms:
+        if tf.header.frame_id == FRAME_MAP and tf.child_frame_id == FRAME_ODOM:
+            v = tf.transform.translation
+            return np.array([v.x, v.y, v.z])
+    return None
 
 
 def setpoint_twist(

@@ -150,8 +150,13 @@ def plot_trajectory(record: FlightRecord, world: Any, path: Path) -> Path:
     if len(p):
         ax.plot(p[:, 0], p[:, 1], "-", color=C_TRUTH, lw=2.0, zorder=4)
         handles.append(Line2D([], [], color=C_TRUTH, lw=2.0, label="trajectory (truth)"))
-        e = record.est_position_ned
-        ax.plot(e[:, 1], e[:, 0], "--", color=C_EST, lw=1.2, zorder=5)  # NED -> ENU: (east, north)
+        # The estimate is in the autopilot's local frame: placed at its recorded origin, else at
+        # the start (where the autopilot initialises in our runs).
+        origin = record.est_origin_enu
+        if origin is None:
+            origin = world_start_goal(world, summary)[0]
+        e = record.est_position_enu(origin if origin is not None else np.zeros(3))
+        ax.plot(e[:, 0], e[:, 1], "--", color=C_EST, lw=1.2, zorder=5)
         handles.append(Line2D([], [], color=C_EST, ls="--", lw=1.2, label="estimate (autopilot)"))
     start, goal = world_start_goal(world, summary)
     if start is not None:
@@ -276,7 +281,10 @@ def plot_clearance(record: FlightRecord, path: Path, min_clearance_m: float | No
     if len(t):
         ax_c.plot(t, record.min_clearance_m, color=C_TRUTH, lw=1.2, label="minimum clearance")
         ax_z.plot(t, record.truth_position_enu[:, 2], color=C_TRUTH, lw=1.2, label="altitude (truth)")
-        ax_z.plot(t, -record.est_position_ned[:, 2], "--", color=C_EST, lw=1.0, label="altitude (estimate)")
+        origin = record.est_origin_enu
+        z0 = 0.0 if origin is None else float(origin[2])
+        ax_z.plot(t, z0 - record.est_position_ned[:, 2], "--", color=C_EST, lw=1.0,
+                  label="altitude (estimate)" + ("" if origin is not None else ", local"))
     else:
         _no_data(ax_c, "clearance")
     if min_clearance_m is not None:

@@ -12,6 +12,7 @@ from hil.record import FlightRecorder
 DT_NS = 20_000_000  # 50 Hz state
 FRAME_EVERY = 4  # 12.5 Hz frame sets
 H, W = 12, 16
+ORIGIN_ENU = (-10.5, 0.25, 0.05)  # where the autopilot's local NED frame starts
 
 
 def image(seq: int, cam: int) -> np.ndarray:
@@ -40,6 +41,8 @@ def state(k: int) -> dict[str, Any]:
 
 def write_step(rec: FlightRecorder, k: int, *, drop_right_every: int = 5) -> None:
     t = k * DT_NS
+    if k == 0:
+        rec.set_estimate_origin(ORIGIN_ENU)
     rec.add_state(t, **state(k))
     if k % FRAME_EVERY == 0:
         seq = k // FRAME_EVERY

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from hil_record_flightgen import DT_NS, FRAME_EVERY, depth, image, state, write_step
+from hil_record_flightgen import DT_NS, FRAME_EVERY, ORIGIN_ENU, depth, image, state, write_step
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from rosbags.highlevel import AnyReader
@@ -51,6 +51,9 @@ def assert_same(a: FlightRecord, b: FlightRecord, atol: float = 1e-12) -> None:
     assert np.array_equal(a.frames.capture_ns, b.frames.capture_ns)
     assert a.frames.images == b.frames.images
     assert a.summary == b.summary
+    assert (a.est_origin_enu is None) == (b.est_origin_enu is None)
+    if a.est_origin_enu is not None:
+        np.testing.assert_array_equal(a.est_origin_enu, b.est_origin_enu)
 
 
 @pytest.fixture(scope="module")
@@ -145,7 +148,22 @@ def test_estimate_odometry_is_enu(flight: tuple[Path, FlightRecord]) -> None:
     p = msg.pose.pose.position
     # NED (x north, y east, z down) -> ENU
     assert (p.x, p.y, p.z) == pytest.approx((s["est_position_ned"][1], s["est_position_ned"][0], 2.0))
-    assert msg.child_frame_id == "base_link_est"
+    assert msg.header.frame_id == "odom" and msg.child_frame_id == "base_link_est"
+    with AnyReader([out / "bag"], default_typestore=tp.TYPESTORE) as reader:
+        conn = [c for c in reader.connections if c.topic == "/tf_static"]
+        _, _, raw = next(reader.messages(connections=conn))
+        tf = reader.deserialize(raw, conn[0].msgtype).transforms[0]
+    assert (tf.header.frame_id, tf.child_frame_id) == ("map", "odom")
+    assert (tf.transform.translation.x, tf.transform.translation.y) == (ORIGIN_ENU[0], ORIGIN_ENU[1])
+
+
+def test_estimate_in_world_frame(flight: tuple[Path, FlightRecord]) -> None:
+    _, r = flight
+    e = r.est_position_enu()
+    s = state(5)
+    n, east, d = s["est_position_ned"]
+    np.testing.assert_allclose(e[5], [ORIGIN_ENU[0] + east, ORIGIN_ENU[1] + n, ORIGIN_ENU[2] - d])
+    np.testing.assert_allclose(r.est_position_enu([0.0, 0.0]), [[ee, nn, -dd] for nn, ee, dd in r.est_position_ned])
 
 
 def test_iter_camera_frames_gives_back_pixels(flight: tuple[Path, FlightRecord]) -> None:
