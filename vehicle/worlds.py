@@ -371,11 +371,12 @@ class _Placer:
         s, g = spec.start_goal_xy()
         self.keep = np.array([s, g])
 
-    def free(self, x: float, y: float, r: float, spacing: float) -> bool:
+    def free(self, x: float, y: float, r: float, spacing: float, keep_r: float | None = None) -> bool:
         bmin, bmax = self.spec.bounds_min_m, self.spec.bounds_max_m
-        if not (bmin[0] + r <= x <= bmax[0] - r and bmin[1] + r <= y <= bmax[1] - r):
+        kr = r if keep_r is None else keep_r
+        if not (bmin[0] + kr <= x <= bmax[0] - kr and bmin[1] + kr <= y <= bmax[1] - kr):
             return False
-        if np.any(np.hypot(self.keep[:, 0] - x, self.keep[:, 1] - y) < self.spec.keepout_radius_m + r):
+        if np.any(np.hypot(self.keep[:, 0] - x, self.keep[:, 1] - y) < self.spec.keepout_radius_m + kr):
             return False
         if self.xy:
             a = np.asarray(self.xy)
@@ -389,12 +390,14 @@ class _Placer:
         self.r.append(r)
 
     def place(self, r: float, spacing: float, tries: int = 2000,
-              region: tuple[tuple[float, float], tuple[float, float]] | None = None) -> tuple[float, float] | None:
+              region: tuple[tuple[float, float], tuple[float, float]] | None = None,
+              keep_r: float | None = None) -> tuple[float, float] | None:
+        """Centre of a footprint circle of radius ``r`` (``keep_r``: radius for bounds and keep-outs)."""
         lo, hi = region or (self.spec.bounds_min_m, self.spec.bounds_max_m)
         for _ in range(tries):
             x = float(self.rng.uniform(lo[0], hi[0]))
             y = float(self.rng.uniform(lo[1], hi[1]))
-            if self.free(x, y, r, spacing):
+            if self.free(x, y, r, spacing, keep_r):
                 self.add(x, y, r)
                 return x, y
         return None
@@ -496,7 +499,7 @@ def _gen_obstacles3d(spec: WorldSpec, pl: _Placer) -> list[Obstacle]:
         yaw = float(math.pi / 2 + pl.rng.uniform(-0.5, 0.5))  # roughly across the flight line
         z = float(alt + pl.rng.uniform(-0.3, 0.3))
         # Beams are thin: a smaller circle than length/2 lets them sit side by side (no crossing).
-        xy = pl.place(length / 3, 0.0, region=region)
+        xy = pl.place(length / 3, 0.0, region=region, keep_r=length / 2 + 2 * post_r)
         if xy is None:
             raise WorldError(f"obstacles3d: cannot place beam {k}")
         t = op.beam_thickness_m
@@ -510,7 +513,7 @@ def _gen_obstacles3d(spec: WorldSpec, pl: _Placer) -> list[Obstacle]:
         s = op.overhang_size_m
         bottom = float(alt - 0.2 + pl.rng.uniform(-0.3, 0.3))
         yaw = float(pl.rng.uniform(-math.pi, math.pi))
-        xy = pl.place(0.5 * s, 0.5, region=region)
+        xy = pl.place(0.5 * s, 0.5, region=region, keep_r=0.5 * math.hypot(s, s))
         if xy is None:
             raise WorldError(f"obstacles3d: cannot place overhang {k}")
         th = op.overhang_thickness_m
@@ -569,13 +572,19 @@ def generate_world(spec: WorldSpec | str, seed: int | None = None) -> World:
         if not (bmin[0] <= pt[0] <= bmax[0] and bmin[1] <= pt[1] <= bmax[1]):
             raise WorldError(f"{what} {pt} is outside the world bounds {bmin}..{bmax}")
     gen = _GENERATORS[spec.generator.kind]
+    why = "not passable"
     for attempt in range(spec.max_attempts):
         rng = np.random.default_rng([seed, attempt])
-        obstacles = tuple(gen(spec, _Placer(spec, rng)))
+        try:
+            obstacles = tuple(gen(spec, _Placer(spec, rng)))
+        except WorldError as err:  # placement failed with this draw: retry with the next derived seed
+            why = str(err)
+            continue
         world = World(spec, seed, obstacles, (sx, sy, 0.0), (gx, gy, 0.0), bmin, bmax, attempt)
         if spec.passable_clearance_m is None or world.is_passable(spec.passable_clearance_m):
             return world
+        why = f"no passable field with clearance {spec.passable_clearance_m} m"
     raise WorldError(
-        f"world {spec.name!r} ({spec.generator.kind}, seed {seed}): no passable field with clearance "
-        f"{spec.passable_clearance_m} m in {spec.max_attempts} attempts; lower the density or the clearance"
+        f"world {spec.name!r} ({spec.generator.kind}, seed {seed}) failed {spec.max_attempts} attempts; "
+        f"last: {why}; lower the density or the clearance"
     )
