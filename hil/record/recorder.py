@@ -200,7 +200,7 @@ class FlightRecorder:
     ) -> None:
         """One capture (frame set ``seq`` at capture time ``t_ns``); None = not sent (dropped)."""
         t = tp.check_time_ns(t_ns, "add_images t_ns")
-        seq = tp.check_time_ns(seq, "add_images seq")
+        seq = tp.check_time_ns(seq, "add_images seq", unit="frame sets")
         given = {("left", "rgb"): left_rgb, ("right", "rgb"): right_rgb,
                  ("left", "depth"): left_depth, ("right", "depth"): right_depth}
         msgs = []

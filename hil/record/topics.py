@@ -131,13 +131,13 @@ def value_topic(name: str) -> str:
     return TOPIC_VALUES_PREFIX + name
 
 
-def check_time_ns(t_ns: Any, what: str) -> int:
-    """An integer sim time in ns, >= 0 (numpy integers accepted)."""
+def check_time_ns(t_ns: Any, what: str, unit: str = "sim nanoseconds") -> int:
+    """An integer sim time in ns (or a count, with ``unit``), >= 0 (numpy integers accepted)."""
     if isinstance(t_ns, bool) or not isinstance(t_ns, int | np.integer):
-        raise RecordError(f"{what} must be an integer number of sim nanoseconds, got {t_ns!r}")
+        raise RecordError(f"{what} must be an integer number of {unit}, got {t_ns!r}")
     t = int(t_ns)
     if t < 0:
-        raise RecordError(f"{what} must be >= 0 ns, got {t}")
+        raise RecordError(f"{what} must be >= 0, got {t}")
     return t
 
 

@@ -213,6 +213,10 @@ def test_recorder_rejects_bad_input(tmp_path: Path) -> None:
         rec.add_state(0, **{**state(0), "truth_position_enu": [1.0, 2.0]})
     with pytest.raises(RecordError, match="integer number of sim nanoseconds"):
         rec.add_event(1.5, "x", "y")  # type: ignore[arg-type]
+    with pytest.raises(RecordError, match="seq must be an integer number of frame sets"):
+        rec.add_images(0, 1.0, left_rgb=image(0, 0))  # type: ignore[arg-type]
+    with pytest.raises(RecordError, match="must be >= 0"):
+        rec.add_state(-1, **state(0))
     with pytest.raises(RecordError, match="left_rgb"):
         rec.add_images(0, 0, left_rgb=np.zeros((4, 4), dtype=np.uint8))
     with pytest.raises(RecordError, match="not a valid topic token"):
