@@ -1,0 +1,192 @@
+"""Collision-rate campaigns: N randomized fields, the stack and two baselines on the same fields.
+
+Variants (each flies every field of the campaign, with the same flight seed):
+
+* ``avoidance``: the scenario's stack as configured (the default stack, or ``--stack-command``).
+* ``no_avoidance``: ``stack.kind = straight`` (the harness passes ``--baseline straight``: the
+  stack flies straight at the goal). Shows the fields are hard.
+* ``oracle_depth``: ``stack.mono = oracle`` with ``--oracle-perfect`` in ``stack.extra_args``
+  (undistorted ground-truth depth): the controller's upper bound.
+
+The table (``campaign.json`` ``table`` and ``campaign.md``) is a function of the base scenario,
+the campaign seed, N and the jitter: wall-clock figures live in a separate ``timing`` block.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hil.campaign.errors import CampaignError
+from hil.campaign.execute import FlightJob, FlyFn, execute
+from hil.campaign.fields import FieldDraw, FieldJitter, draw_field
+from hil.campaign.stats import Rate
+from hil.scenario import Scenario
+
+VARIANT_AVOIDANCE = "avoidance"
+VARIANT_STRAIGHT = "no_avoidance"
+VARIANT_ORACLE = "oracle_depth"
+BASELINES = (VARIANT_STRAIGHT, VARIANT_ORACLE)
+ORACLE_PERFECT_FLAG = "--oracle-perfect"
+N_WORST = 5
+
+
+def variant_scenario(base: Scenario, variant: str) -> Scenario:
+    """The scenario a variant flies (same world and seed as ``base``)."""
+    if variant == VARIANT_AVOIDANCE:
+        return base
+    stack = base.stack.model_copy()
+    if variant == VARIANT_STRAIGHT:
+        stack = stack.model_copy(update={"kind": "straight"})
+    elif variant == VARIANT_ORACLE:
+        extra = list(stack.extra_args)
+        if ORACLE_PERFECT_FLAG not in extra:
+            extra.append(ORACLE_PERFECT_FLAG)
+        stack = stack.model_copy(update={"mono": "oracle", "kind": "avoidance", "extra_args": extra})
+    else:
+        raise CampaignError(f"unknown campaign variant {variant!r}; known: {VARIANT_AVOIDANCE}, {', '.join(BASELINES)}")
+    return base.model_copy(update={"stack": stack})
+
+
+@dataclass
+class CampaignConfig:
+    flights: int
+    seed: int = 0
+    out_dir: Path = Path("runs/campaign")
+    workers: int | None = None
+    scheduler: str | None = None
+    baselines: bool = True
+    jitter: FieldJitter = field(default_factory=FieldJitter)
+    stack_command: list[str] | None = None
+    confidence: float = 0.95
+    n_worst: int = N_WORST
+    write_worst_reports: bool = True
+
+
+@dataclass
+class CampaignResult:
+    table: dict[str, Any]
+    timing: dict[str, Any]
+    outcomes: list[dict[str, Any]]
+    out_dir: Path
+    files: dict[str, Path]
+
+    def rate(self, variant: str, what: str) -> Rate:
+        r = self.table["variants"][variant][what]
+        return Rate(r["k"], r["n"], r["ci_lo"], r["ci_hi"], r["confidence"])
+
+
+def draw_fields(base: Scenario, n: int, seed: int, jitter: FieldJitter) -> list[FieldDraw]:
+    return [draw_field(base, seed, i, jitter) for i in range(n)]
+
+
+def build_jobs(fields: Sequence[FieldDraw], variants: Sequence[str], out_dir: Path,
+               stack_command: list[str] | None) -> list[FlightJob]:
+    jobs: list[FlightJob] = []
+    for v in variants:
+        for f in fields:
+            sc = variant_scenario(f.scenario, v)
+            jobs.append(FlightJob(
+                key=f"{v}/{f.index:04d}", group=v, index=f.index, seed=f.seed,
+                scenario=sc.model_dump(mode="json"), out_dir=str(out_dir / "flights" / v / f"{f.index:04d}"),
+                world_digest=f.world_digest, factors=f.factors, stack_command=stack_command,
+            ))
+    return jobs
+
+
+def _r(x: float | None) -> float | None:
+    return None if x is None or not np.isfinite(x) else round(float(x), 6)
+
+
+def _dist(values: list[float]) -> dict[str, Any]:
+    if not values:
+        return {"n": 0, "min": None, "p5": None, "median": None, "p95": None, "max": None, "mean": None}
+    a = np.asarray(values, dtype=float)
+    return {"n": len(a), "min": _r(a.min()), "p5": _r(np.percentile(a, 5)), "median": _r(np.median(a)),
+            "p95": _r(np.percentile(a, 95)), "max": _r(a.max()), "mean": _r(a.mean())}
+
+
+def severity(o: dict[str, Any]) -> tuple[int, int, int, float, int]:
+    """Sort key, worst first: harness error, collision, goal missed, smallest clearance, index."""
+    clear = o.get("min_clearance_m")
+    return (0 if o.get("error") else 1, 0 if o.get("collision") else 1, 0 if not o.get("goal_reached") else 1,
+            float("inf") if clear is None else float(clear), int(o["index"]))
+
+
+def summarize_variant(outcomes: list[dict[str, Any]], confidence: float = 0.95, n_worst: int = N_WORST) -> dict[str, Any]:
+    """Rates and distributions of one variant's outcomes (deterministic given the outcomes)."""
+    flown = [o for o in outcomes if not o.get("error")]
+    n = len(flown)
+    worst = sorted(outcomes, key=severity)[:n_worst]
+    return {
+        "flights": len(outcomes),
+        "harness_errors": len(outcomes) - n,
+        "collision": Rate.of(sum(1 for o in flown if o.get("collision")), n, confidence).as_dict(),
+        "success": Rate.of(sum(1 for o in flown if o.get("success")), n, confidence).as_dict(),
+        "goal": Rate.of(sum(1 for o in flown if o.get("goal_reached")), n, confidence).as_dict(),
+        "time_to_goal_s": _dist([float(o["time_to_goal_s"]) for o in flown if o.get("time_to_goal_s") is not None]),
+        "min_clearance_m": _dist([float(o["min_clearance_m"]) for o in flown if o.get("min_clearance_m") is not None]),
+        "worst": [
+            {"index": o["index"], "seed": o["seed"], "collision": o.get("collision"), "goal_reached": o.get("goal_reached"),
+             "min_clearance_m": _r(o.get("min_clearance_m")), "error": o.get("error"), "failures": o.get("failures", []),
+             "folder": str(Path("flights") / o["group"] / f"{int(o['index']):04d}")}
+            for o in worst
+        ],
+        "trajectories_digest": hashlib.sha256(
+            "".join(str(o.get("trajectory_digest")) for o in sorted(outcomes, key=lambda o: o["index"])).encode()
+        ).hexdigest(),
+    }
+
+
+def campaign_table(base: Scenario, cfg: CampaignConfig, fields: Sequence[FieldDraw],
+                   outcomes: list[dict[str, Any]], variants: Sequence[str]) -> dict[str, Any]:
+    return {
+        "scenario": base.name,
+        "campaign_seed": cfg.seed,
+        "flights_per_variant": len(fields),
+        "jitter": cfg.jitter.model_dump(mode="json"),
+        "fields_digest": hashlib.sha256("".join(f.world_digest for f in fields).encode()).hexdigest(),
+        "variants": {v: summarize_variant([o for o in outcomes if o["group"] == v], cfg.confidence, cfg.n_worst)
+                     for v in variants},
+    }
+
+
+def run_campaign(
+    base: Scenario,
+    cfg: CampaignConfig,
+    *,
+    fly_fn: FlyFn | None = None,
+    on_done: Callable[[dict[str, Any]], None] | None = None,
+) -> CampaignResult:
+    """Draw the fields, fly every variant on them, write the table, figures and worst reports."""
+    if cfg.flights < 1:
+        raise CampaignError(f"--flights must be at least 1, got {cfg.flights}")
+    out = Path(cfg.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    variants = [VARIANT_AVOIDANCE, *BASELINES] if cfg.baselines else [VARIANT_AVOIDANCE]
+    t0 = time.monotonic()
+    fields = draw_fields(base, cfg.flights, cfg.seed, cfg.jitter)
+    jobs = build_jobs(fields, variants, out, cfg.stack_command)
+    outcomes = execute(jobs, workers=cfg.workers, scheduler=cfg.scheduler, fly_fn=fly_fn, on_done=on_done)
+    wall = time.monotonic() - t0
+    table = campaign_table(base, cfg, fields, outcomes, variants)
+    walls = [float(o["wall_time_s"]) for o in outcomes if o.get("wall_time_s") is not None]
+    timing = {
+        "wall_time_s": round(wall, 3),
+        "flights": len(outcomes),
+        "flights_per_minute": round(60.0 * len(outcomes) / wall, 3) if wall > 0 else None,
+        "workers": cfg.workers, "scheduler": cfg.scheduler,
+        "flight_wall_s_median": _r(float(np.median(walls))) if walls else None,
+    }
+    from hil.campaign.report import write_campaign_outputs
+
+    files = write_campaign_outputs(base, cfg, table, timing, outcomes, out)
+    (out / "outcomes.jsonl").write_text("".join(json.dumps(o, default=str) + "\n" for o in outcomes))
+    return CampaignResult(table=table, timing=timing, outcomes=outcomes, out_dir=out, files=files)
