@@ -44,12 +44,12 @@ def test_trajectory_marks_the_collision_in_red(report) -> None:  # type: ignore[
 
 
 def test_moving_and_3d_obstacles_plot(tmp_path: Path) -> None:
+    from hil.report.plots import plot_trajectory
     from vehicle.worlds import generate_world
 
     record = synthetic_flight(tmp_path, collide=False)
     for name in ("moving", "obstacles3d"):
-        paths = write_report(record, generate_world(name, seed=2), tmp_path / name)
-        _check_png(paths.trajectory_png)
+        _check_png(plot_trajectory(record, generate_world(name, seed=2), tmp_path / f"{name}.png"))
 
 
 def test_trajectory_without_collision_has_no_red(tmp_path: Path) -> None:
