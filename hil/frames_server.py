@@ -171,6 +171,7 @@ class FrameServer:
         try:
             self._conn.sendall(data)
         except OSError as exc:
+            self._drop()
             raise FrameTransportError(f"sending frame set {seq} failed: {exc}") from exc
         self.bytes_sent += len(data)
 
@@ -193,8 +194,10 @@ class FrameServer:
             try:
                 chunk = self._conn.recv(4096)
             except OSError as exc:
+                self._drop()
                 raise FrameTransportError(f"frame socket failed: {exc}") from exc
             if not chunk:
+                self._drop()
                 raise FrameTransportError("the stack closed the frame connection")
             self._rx.extend(chunk)
 
@@ -222,6 +225,13 @@ class FrameServer:
                 raise LockstepTimeout(f"no answer from the stack within {timeout_s:.1f} s (wall)")
             assert self._conn is not None
             select.select([self._conn], [], [], 0.0005)
+
+    def _drop(self) -> None:
+        """Forget a broken connection (``connected`` turns false)."""
+        if self._conn is not None:
+            with contextlib.suppress(OSError):
+                self._conn.close()
+            self._conn = None
 
     def send_end(self) -> None:
         if self._conn is not None:

@@ -12,12 +12,36 @@ import contextlib
 import os
 import signal
 import subprocess
+import time
 import weakref
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import IO
 
 from hil.errors import StackProcessError
+
+
+def _group_members(pgid: int) -> list[int]:
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[2]) == pgid:
+                out.append(int(d))
+    return out
+
+
+def _is_zombie(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] in ("Z", "X")
+    except OSError:
+        return True
+
 
 _LIVE: weakref.WeakSet[ManagedProcess] = weakref.WeakSet()
 
@@ -111,13 +135,26 @@ class ManagedProcess:
             except subprocess.TimeoutExpired:
                 self._signal_group(signal.SIGKILL)
                 self._popen.wait(timeout=5.0)
-        # children that outlived the leader
+        # children that outlived the leader: kill them and wait until the group is empty
         self._signal_group(signal.SIGKILL)
+        self._wait_group_gone(2.0)
         if self._log is not None:
             self._log.close()
             self._log = None
         _LIVE.discard(self)
         return self._popen.returncode
+
+    def _wait_group_gone(self, timeout_s: float) -> None:
+        assert self._popen is not None
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                os.killpg(self._popen.pid, 0)
+            except (ProcessLookupError, PermissionError):
+                return
+            if all(_is_zombie(pid) for pid in _group_members(self._popen.pid)):
+                return
+            time.sleep(0.005)
 
     def kill_now(self) -> None:
         """SIGKILL at once (fault injection: the stack dies mid-flight)."""

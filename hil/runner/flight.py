@@ -160,8 +160,6 @@ class Flight:
             self.opt.mono or self.sc.stack.mono,
             "--seed",
             str(self.seed),
-            "--altitude",
-            f"{self.sc.flight_altitude_m:.3f}",
         ]
         if self.sc.stack.config:
             argv += ["--config", self.sc.stack.config]
@@ -397,7 +395,7 @@ class Flight:
         if ack.answered:
             ms = capture_ns // 1_000_000
             self._pending_setpoint_ms.add(ms)
-            deadline = time.monotonic() + 2.0
+            deadline = time.monotonic() + 0.5
             while ms in self._pending_setpoint_ms and time.monotonic() < deadline:
                 self._service_stack()
                 if ms in self._pending_setpoint_ms:
