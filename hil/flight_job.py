@@ -49,18 +49,19 @@ def run_flight_job(
             opts.progress = lambda frac: bar.update(task, completed=frac)
             result = fly(sc, opts)
     failures = judge(sc, result.record, result.summary)
-    result.summary["passed"] = not failures
-    result.summary["failures"] = failures
-    (out_dir / "summary.json").write_text(json.dumps(result.summary, indent=2, default=str))
     if result.record is not None:
-        from hil.report import format_summary, write_report
+        from hil.report import format_summary, summarize, write_report
 
+        result.record.summary.update(passed=not failures, failures=failures)
+        summary = summarize(result.record)
         write_report(result.record, result.world, out_dir)
-        (out_dir / "summary.json").write_text(json.dumps(result.summary, indent=2, default=str))
         if not quiet:
-            print(format_summary(result.summary))
-    elif not quiet:
-        print(json.dumps(result.summary, indent=2, default=str))
+            print(format_summary(summary))
+    else:
+        summary = dict(result.summary, passed=False, failures=failures)
+        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+        if not quiet:
+            print(json.dumps(summary, indent=2, default=str))
     if not quiet:
         verdict = "PASS" if not failures else "FAIL: " + "; ".join(failures)
         print(f"{verdict}\nreport: {out_dir}/index.html")

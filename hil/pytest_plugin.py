@@ -14,7 +14,8 @@ Users write scenario tests with it::
 ``hil_fly(scenario, **options)`` flies a scenario (a shipped name, a YAML path, or a dict) in
 lockstep and returns the :class:`hil.runner.FlightResult`; every wait is in sim time. Its
 report folder lies under pytest's ``tmp_path``. Options: ``seed``, ``stack_command`` (list),
-``mono``, ``duration_s``, ``record_images`` and any scenario key as ``overrides={...}``.
+``mono``, ``duration_s``, ``record_images``, ``frame_timeout_s`` (the wall-clock
+watchdog that declares a silent stack hung) and any scenario key as ``overrides={...}``.
 Command-line options: ``--hil-stack-command`` (the stack under test, default
 ``python -m avoidance``) and ``--hil-keep`` (copy each flight's report to ``runs/pytest/``).
 """
@@ -64,6 +65,7 @@ def hil_fly(request: pytest.FixtureRequest, tmp_path: Path) -> Callable[..., Any
         mono: str | None = None,
         duration_s: float | None = None,
         record_images: bool = False,
+        frame_timeout_s: float = 30.0,
         overrides: dict[str, Any] | None = None,
     ) -> Any:
         if isinstance(scenario, Scenario):
@@ -80,7 +82,13 @@ def hil_fly(request: pytest.FixtureRequest, tmp_path: Path) -> Callable[..., Any
         result = fly(
             sc,
             FlightOptions(
-                out_dir=out, seed=seed, stack_command=cmd, mono=mono, duration_s=duration_s, record_images=record_images
+                out_dir=out,
+                seed=seed,
+                stack_command=cmd,
+                mono=mono,
+                duration_s=duration_s,
+                record_images=record_images,
+                frame_timeout_s=frame_timeout_s,
             ),
         )
         if keep:

@@ -88,6 +88,7 @@ class Scenario(_Strict):
     faults: list[Fault] = Field(default_factory=list)
     record_images: bool = True
     record_depth: bool = False
+    autopilot_params: dict[str, float] = Field(default_factory=dict)
 
     @field_validator("name")
     @classmethod

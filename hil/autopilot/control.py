@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from hil.autopilot.estimator import GRAVITY, Estimate
+from hil.autopilot.estimator import GRAVITY, Estimate, cross3, norm3
 from hil.autopilot.params import Params
 
 FloatArray = NDArray[np.float64]
@@ -55,7 +55,7 @@ def _finite(v: FloatArray) -> NDArray[np.bool_]:
 
 
 def _clamp_norm(v: FloatArray, limit: float) -> FloatArray:
-    n = float(np.linalg.norm(v))
+    n = float(norm3(v))
     return v * (limit / n) if n > limit and n > 0 else v
 
 
@@ -102,13 +102,13 @@ class PositionController:
         t = acc_sp - np.array([0.0, 0.0, GRAVITY])
         t[2] = min(t[2], -0.1 * GRAVITY)  # always some upward thrust
         # Tilt limit on the thrust direction.
-        horiz = float(np.linalg.norm(t[0:2]))
+        horiz = float(norm3(t[0:2]))
         max_h = -t[2] * math.tan(tilt)
         sat_xy = horiz > max_h
         if sat_xy:
             t[0:2] *= max_h / horiz
         # Collective thrust normalised like PX4 (hover_thrust <=> 1 g).
-        thrust = float(np.linalg.norm(t)) / GRAVITY * self.hover_thrust
+        thrust = float(norm3(t)) / GRAVITY * self.hover_thrust
         thr_min, thr_max = p["MPC_THR_MIN"], p["MPC_THR_MAX"]
         sat_z = thrust >= thr_max or thrust <= thr_min
         thrust = min(max(thrust, thr_min), thr_max)
@@ -132,15 +132,15 @@ class PositionController:
 
 def thrust_to_attitude(t_ned: FloatArray, yaw: float) -> FloatArray:
     """PX4 bodyzToAttitude: body z opposite the thrust vector, heading ``yaw``."""
-    n = float(np.linalg.norm(t_ned))
+    n = float(norm3(t_ned))
     body_z = -t_ned / n if n > 1e-9 else np.array([0.0, 0.0, 1.0])
     y_c = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
-    body_x = np.cross(y_c, body_z)
+    body_x = cross3(y_c, body_z)
     if body_z[2] < 0.0:
         body_x = -body_x
-    nx = float(np.linalg.norm(body_x))
+    nx = float(norm3(body_x))
     body_x = body_x / nx if nx > 1e-9 else np.array([1.0, 0.0, 0.0])
-    body_y = np.cross(body_z, body_x)
+    body_y = cross3(body_z, body_x)
     return np.column_stack([body_x, body_y, body_z])
 
 

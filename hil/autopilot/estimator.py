@@ -36,6 +36,18 @@ FloatArray = NDArray[np.float64]
 GRAVITY = 9.80665
 
 
+def cross3(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Cross product of two 3-vectors (numpy's np.cross is ~20x slower for one pair)."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def norm3(v: FloatArray) -> float:
+    """Euclidean norm of a small vector (faster than np.linalg.norm for 2-3 elements)."""
+    return math.sqrt(sum(float(x) * float(x) for x in v))
+
+
 def _skew(w: FloatArray) -> FloatArray:
     return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 
@@ -114,18 +126,18 @@ class AttitudeFilter:
     def update(self, gyro_frd: FloatArray, accel_frd: FloatArray, dt: float) -> FloatArray:
         """Propagate with one IMU sample; returns the bias-corrected rates."""
         corr = np.zeros(3)
-        an = float(np.linalg.norm(accel_frd))
+        an = float(norm3(accel_frd))
         # Tilt correction only when the specific force is close to 1 g (little acceleration).
         if 0.8 * GRAVITY < an < 1.2 * GRAVITY:
             v_hat = -self.R[2, :]  # R^T (0, 0, -1)
-            corr += self.kp_acc * np.cross(accel_frd / an, v_hat)
+            corr += self.kp_acc * cross3(accel_frd / an, v_hat)
         if self._yaw_err != 0.0:
             corr += self.R[2, :] * (self.kp_heading * self._yaw_err)  # R^T (0, 0, k e)
             self._yaw_err *= max(0.0, 1.0 - self.kp_heading * dt)
         self.bias = np.clip(self.bias - self.ki * corr * dt, -0.05, 0.05)
         rates = gyro_frd - self.bias
         w = (rates + corr) * dt
-        th = float(np.linalg.norm(w))
+        th = float(norm3(w))
         if th > 1e-12:
             k = _skew(w / th)
             dr = np.eye(3) + math.sin(th) * k + (1.0 - math.cos(th)) * (k @ k)

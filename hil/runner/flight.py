@@ -34,6 +34,9 @@ from hil.scenario import Scenario
 from vehicle import frames
 
 RECORD_RATE_HZ = 50.0
+#: The harness has no RC. PX4 without RC applies COM_OBL_ACT on offboard loss, whose default is
+#: Land; our emulator models the RC-present parameter only, so the harness sets it to Land (4).
+HARNESS_AUTOPILOT_PARAMS: dict[str, float] = {"COM_OBL_RC_ACT": 4.0}
 END_AFTER_LANDED_S = 1.0
 AFTER_STACK_EXIT_S = 30.0
 
@@ -110,7 +113,7 @@ class Flight:
         self.stack_exit_code: int | None = None
         self.digest = _TrajectoryDigest()
         self._recorder: Any = None
-        self._pending_setpoint_ms: set[int] = set()
+        self._setpoint_ms_seen: set[int] = set()
 
     # ---------------------------------------------------------------- set-up
     def _build(self) -> None:
@@ -130,11 +133,13 @@ class Flight:
         self.sim = Simulation(self.sim_config, self.world, seed=self.seed)
         self.stack_port = _free_udp_port()
         links = [LinkConfig(name="offboard", remote_port=self.stack_port, local_port=0)]
+        params = {**HARNESS_AUTOPILOT_PARAMS, **self.sc.autopilot_params}
         self.ap = Autopilot(
             self.sim,
-            AutopilotConfig(links=links, tlog_path=self.out / "flight.tlog"),
+            AutopilotConfig(links=links, tlog_path=self.out / "flight.tlog", params=params),
             seed=self.seed,
         )
+        self._ap_events_seen = 0
         self.faults = CameraFaultInjector(self.sc.faults, self.seed, on_event=self._event)
         for unit in (200, 201, 202, UNIT_AVOIDANCE):
             self.ap.register_failure_unit(unit, self._on_inject_failure)
@@ -172,7 +177,9 @@ class Flight:
             from hil.record import FlightRecorder
 
             images = self.sc.record_images if self.opt.record_images is None else self.opt.record_images
-            self._recorder = FlightRecorder(self.out / "bag", images=images, depth=self.sc.record_depth)
+            self._recorder = FlightRecorder(
+                self.out, images=images, depth=self.sc.record_depth, estimate_origin_enu=self.start_enu
+            )
 
     # ---------------------------------------------------------------- events
     def _event(self, t_ns: int, kind: str, text: str) -> None:
@@ -201,7 +208,7 @@ class Flight:
             mtype = m.get_type()
             if mtype == "SET_POSITION_TARGET_LOCAL_NED":
                 self.commands += 1
-                self._pending_setpoint_ms.discard(int(m.time_boot_ms))
+                self._setpoint_ms_seen.add(int(m.time_boot_ms))
                 if self._recorder is not None:
                     self._recorder.add_command(
                         t,
@@ -348,6 +355,7 @@ class Flight:
                     self._recorder.add_collision(c.time_ns, c.position_enu_m, other)
             if tick % rec_every == 0:
                 self._record_state()
+                self._drain_autopilot_events()
             if self.collisions and sc.stop_on_collision:
                 break
             if ap.armed:
@@ -392,19 +400,24 @@ class Flight:
         if ack.seq != seq:
             self._event(self.sim.time_ns, "protocol", f"ack for frame {ack.seq} while waiting for {seq}")
         self._count_ack(ack.answered)
+        self._service_stack()
         if ack.answered:
             ms = capture_ns // 1_000_000
-            self._pending_setpoint_ms.add(ms)
             deadline = time.monotonic() + 0.5
-            while ms in self._pending_setpoint_ms and time.monotonic() < deadline:
+            while ms not in self._setpoint_ms_seen and time.monotonic() < deadline:
+                time.sleep(0.0002)
                 self._service_stack()
-                if ms in self._pending_setpoint_ms:
-                    time.sleep(0.0002)
-            if ms in self._pending_setpoint_ms:
-                self._pending_setpoint_ms.discard(ms)
+            if ms not in self._setpoint_ms_seen:
                 self._event(self.sim.time_ns, "protocol", f"frame {seq} acked as answered but no setpoint arrived")
-        self._service_stack()
+        self._setpoint_ms_seen = {x for x in self._setpoint_ms_seen if x > capture_ns // 1_000_000}
         return True
+
+    def _drain_autopilot_events(self) -> None:
+        evs = self.ap.events
+        while self._ap_events_seen < len(evs):
+            ev_t, text = evs[self._ap_events_seen]
+            self._ap_events_seen += 1
+            self._event(int(ev_t), "autopilot", str(text))
 
     def _record_state(self) -> None:
         st = self.sim.true_state()
@@ -442,8 +455,7 @@ class Flight:
         if hasattr(self, "server"):
             self.server.close()
         if hasattr(self, "ap"):
-            for ev_t, text in getattr(self.ap, "events", []):
-                self.events.append((ev_t, "autopilot", text))
+            self._drain_autopilot_events()
             self.ap.close()
 
     def _finish(self, wall_s: float, error: str | None) -> FlightResult:
