@@ -172,10 +172,13 @@ def free_mask(obstacles: Sequence[Obstacle], grid: Grid, altitude_m: float, clea
     """Cells whose centre is at least ``clearance_m`` from every static obstacle at ``altitude_m``.
 
     Obstacles count if they reach into [altitude - clearance, altitude + clearance]; a cell's
-    EDT value is rounded conservatively by one half cell diagonal.
+    EDT value is reduced conservatively by 1.5 cells: the surface point nearest a free cell may
+    lie in a cell whose centre is outside the obstacle, so the nearest occupied centre can be
+    up to a cell diagonal farther than the surface (a property test found the 0.7-cell margin
+    too small).
     """
     cm = clearance_map(obstacles, grid, altitude_m - clearance_m, altitude_m + clearance_m)
-    return cm - grid.res * 0.7072 >= clearance_m
+    return cm - grid.res * 1.5 >= clearance_m
 
 
 def is_passable(

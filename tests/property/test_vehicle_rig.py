@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from vehicle.sim import SimConfig, Simulation
-from vehicle.worlds import Obstacle, World
+from vehicle.worlds import World
 
 pytestmark = pytest.mark.property
 SETTINGS = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -62,7 +62,7 @@ def test_plane_z_depth_within_one_percent(sim: Simulation, dist: float, yaw: flo
     # Body yaw so that the camera looks along +x; a wall (yawed by `yaw`) at `dist` in front.
     cam_yaw = math.radians(sim.rig.preset.yaw_deg) * (1 if cam == "left" else -1)
     q = p.getQuaternionFromEuler([0.0, 0.0, -cam_yaw])
-    sim.reset_pose([0.0, 0.0, 20.0], q)
+    sim.reset_pose([0.0, 0.0, 200.0], q)  # so high that the ground is beyond far_m
     c_pos, r_wc = sim.rig.camera_pose_enu(sim, cam)  # type: ignore[arg-type]
     assert np.allclose(r_wc[:, 2], [1.0, 0.0, 0.0], atol=1e-9)
     n = np.array([math.cos(yaw), math.sin(yaw), 0.0])  # wall normal, facing -n toward the camera
