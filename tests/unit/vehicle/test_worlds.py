@@ -42,7 +42,7 @@ def test_spec_from_dict_and_yaml(tmp_path: Path) -> None:
 def test_impossible_density_is_an_error() -> None:
     with pytest.raises(WorldError, match="density"):
         generate_world(WorldSpec(generator={"kind": "forest", "density_per_100m2": 80, "min_spacing_m": 1.0},
-                                 passable_clearance_m=None))
+                                 passable_clearance_m=None, max_attempts=2))
 
 
 def test_walls_have_gaps_and_low_texture_flag() -> None:
