@@ -44,8 +44,7 @@ def plot_matrix(rows: list[dict[str, Any]], path: Path) -> Path:
             if e is not None:
                 grid[i, j] = 1.0 if e["passed"] else 0.0
     fig, ax = plt.subplots(figsize=(7.5, 0.32 * len(rows) + 1.6))
-    cmap = matplotlib.colors.ListedColormap(["#d9534f", "#5cb85c"])
-    cmap.set_bad("#dddddd")
+    cmap = matplotlib.colors.ListedColormap(["#d9534f", "#5cb85c"]).with_extremes(bad="#dddddd")
     ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=0, vmax=1, aspect="auto")
     ax.set_xticks(range(len(BEHAVIOURS)), BEHAVIOURS, rotation=25, ha="right")
     labels = [f"{r['case']}  (coll {rate_of(r['collision']).format().split(' (')[0]})" for r in rows]
