@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from avoidance.calibration import RigCalibration, load_calibration
 from avoidance.depthnet.checkpoint import default_weights_path
 from avoidance.depthnet.estimator import CnnDepthEstimator
 from avoidance.depthnet.metrics import DepthMetrics, depth_metrics, mean_metrics
@@ -34,11 +35,34 @@ from depthtrain.scenes import FAR_M, STYLES, RigGeometry
 
 MAX_DEPTH_M = FAR_M
 TEST_SPLITS = ("test_seen", "test_unseen_texture", "test_unseen_objects")
+HARNESS_SPLIT = "test_harness"
 SPLIT_TITLES = {
     "test_seen": "Seen (forest, urban)",
     "test_unseen_texture": "Unseen textures + light",
     "test_unseen_objects": "Unseen objects + 110° FOV",
+    HARNESS_SPLIT: "Harness worlds (vehicle/)",
 }
+
+
+def harness_set(run_dir: Path, width: int, height: int, log: Callable[[str], None]) -> Path:
+    """Cached test set rendered by vehicle/ (see depthtrain.harness_data)."""
+    from depthtrain.harness_data import HARNESS_WORLDS, render_harness_set
+
+    path = run_dir / "data" / f"{HARNESS_SPLIT}_{width}x{height}.npz"
+    if not path.exists():
+        t0 = time.perf_counter()
+        ds = render_harness_set(HARNESS_WORLDS, list(range(50_000, 50_008)), 8, f"{width}x{height}")
+        ds.save(path)
+        log(f"{HARNESS_SPLIT}: {len(ds)} images in {time.perf_counter() - t0:.1f}s -> {path}")
+    return path
+
+
+def refiner_rig(split: str, width: int, height: int, tmp: Path) -> RigGeometry | RigCalibration:
+    if split != HARNESS_SPLIT:
+        return rig_for_split(split, width, height)
+    from depthtrain.harness_data import harness_calibration_yaml
+
+    return load_calibration(harness_calibration_yaml(f"{width}x{height}", tmp / f"rig_{width}.yaml"))
 
 
 def rig_for_split(split: str, width: int, height: int) -> RigGeometry:
@@ -48,7 +72,8 @@ def rig_for_split(split: str, width: int, height: int) -> RigGeometry:
 
 
 def evaluate_set(
-    data: DepthSet, estimator: CnnDepthEstimator | None, rig: RigGeometry, refine: bool
+    data: DepthSet, estimator: CnnDepthEstimator | None, rig: RigGeometry | RigCalibration,
+    refine: bool,
 ) -> dict[str, object]:
     """Per-image mean metrics over a set of pairs; estimator None -> median baseline."""
     mono_m: list[DepthMetrics] = []
@@ -100,8 +125,9 @@ def time_pair_ms(est: CnnDepthEstimator, width: int, height: int, reps: int = 30
 
 def run_evaluation(
     run_dir: Path, weights: Path | None, doc: Path | None, log: Callable[[str], None] = print,
-    threads: int = 2,
+    threads: int = 2, harness: bool = True,
 ) -> dict[str, object]:
+    """Everything in docs/depth.md; ``harness`` False leaves out the vehicle/-rendered set."""
     torch.set_num_threads(threads)
     weights = weights or default_weights_path()
     conv_w = run_dir / "depthnet_small_conv.pt"
@@ -117,10 +143,12 @@ def run_evaluation(
     for w, h in ((160, 120), (320, 240)):
         gen = GenConfig(width=w, height=h)
         paths = generate_all(gen, run_dir / "data", log=log, only=TEST_SPLITS)
+        if harness:
+            paths[HARNESS_SPLIT] = harness_set(run_dir, w, h, log)
         res: dict[str, object] = {}
-        for split in TEST_SPLITS:
+        for split in paths:
             data = DepthSet.load(paths[split])
-            rig = rig_for_split(split, w, h)
+            rig = refiner_rig(split, w, h, run_dir / "data")
             res[split] = {}
             for name, est in models.items():
                 t0 = time.perf_counter()
@@ -173,7 +201,10 @@ def render_markdown(rep: dict[str, object]) -> str:
         "Metrics are per-image means (eq. 7). Test sets are simulated (depthtrain/scenes.py): "
         "seen = the training styles on held-out worlds; unseen = new textures/palettes and light, "
         "or new obstacle families (spheres, thin walls, capsules) seen through the 110° flight "
-        "rig. The median baseline is each image's own ground-truth median (an oracle scale).",
+        "rig; harness worlds = the vehicle/ package's world presets (forest_25, boxes, walls, "
+        "obstacles3d) rendered by its own StereoRig (sim preset) - the distribution the stack "
+        "flies in, never seen in training. The median baseline is each image's own "
+        "ground-truth median (an oracle scale).",
         "",
         "\"With refinement\" = the stack's refinement (avoidance.pipeline: SGBM on the overlap "
         "strip, SLICO superpixels, reliable points, 50 % rule, OLS s/t) with a fresh state per "

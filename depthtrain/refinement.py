@@ -1,7 +1,8 @@
 """The stack's depth refinement (avoidance.pipeline) applied to stored test pairs.
 
 Evaluation "with refinement" runs exactly what flies: ``AvoidancePipeline.perceive`` with the
-rig's calibration (``RigCalibration.symmetric`` of the geometry the pair was rendered with),
+rig's calibration (``RigCalibration.symmetric`` of the geometry the pair was rendered with, or the vehicle's own
+calibration file for the harness worlds),
 StereoSGBM on the overlap strip, SLICO superpixels, reliable points, the 50 % rule and the OLS
 fit of eq. 3. The mono depth is the network's (computed once, handed in through a
 pass-through estimator). Each pair gets a fresh (s, t) state (Table II is per image, not a
@@ -42,10 +43,13 @@ class _Given:
 class StackRefiner:
     """Refine a pair's mono depth with the stack's own refinement (one rig geometry)."""
 
-    def __init__(self, rig: RigGeometry, cfg: StackConfig | None = None) -> None:
+    def __init__(self, rig: RigGeometry | RigCalibration, cfg: StackConfig | None = None) -> None:
         self.cfg = cfg or StackConfig()
-        calib = RigCalibration.symmetric(rig.width, rig.height, rig.hfov_deg, rig.yaw_deg,
-                                         rig.baseline_m, name="depthtrain")
+        if isinstance(rig, RigCalibration):
+            calib = rig
+        else:
+            calib = RigCalibration.symmetric(rig.width, rig.height, rig.hfov_deg, rig.yaw_deg,
+                                             rig.baseline_m, name="depthtrain")
         self._given = _Given()
         self.pipeline = AvoidancePipeline(calib, self.cfg, self._given)
         self.n_updated = 0

@@ -1,0 +1,34 @@
+"""Evaluation "with refinement" runs the stack's refinement: it undoes an affine distortion."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from avoidance.depthnet.metrics import depth_metrics
+from depthtrain.evaluate import evaluate_set, rig_for_split
+from depthtrain.generate import render_set
+from depthtrain.refinement import StackRefiner
+from depthtrain.scenes import RigGeometry
+
+
+def test_refinement_recovers_scale_and_offset() -> None:
+    data = render_set(["forest"], [20_001], 2, 320, 240, seed=0, name="t")
+    ref = StackRefiner(RigGeometry(width=320, height=240))
+    gains = []
+    for i in (0, 2):
+        gt = (data.depth[i], data.depth[i + 1])
+        mono = tuple(np.where(g > 0, 0.5 * g + 2.0, 0.0).astype(np.float32) for g in gt)
+        rl, _rr = ref.refine_pair((data.rgb[i], data.rgb[i + 1]), mono)
+        before = depth_metrics(mono[0], gt[0], max_depth_m=40).abs_rel
+        after = depth_metrics(rl, gt[0], max_depth_m=40).abs_rel
+        gains.append(after / before)
+    assert ref.n_updated >= 1
+    assert min(gains) < 0.5  # distorted AbsRel ~0.2, refined a few percent
+
+
+def test_median_baseline_row_is_evaluated() -> None:
+    data = render_set(["forest"], [7], 2, 64, 48, seed=0, name="t")
+    r = evaluate_set(data, None, rig_for_split("test_seen", 64, 48), refine=True)
+    mono = r["mono"]
+    assert isinstance(mono, dict) and 0.0 < mono["delta1"] < 1.0
+    assert "refined" not in r and r["images"] == 4
