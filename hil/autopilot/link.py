@@ -77,6 +77,10 @@ class UdpLink:
         self._record = record
         self._on_reject = on_reject
         self.enabled = True  # False while MAVLINK_SIGNAL failure is injected
+        # Lockstep: while ``hold`` is set, outgoing datagrams queue until ``release()``, so a
+        # stack never sees telemetry newer than the frame it is working on (see hil/runner).
+        self.hold = False
+        self._held: list[bytes] = []
         self.send_errors = 0
         self.packets_sent = 0
         self.signed = signing_key is not None
@@ -94,6 +98,20 @@ class UdpLink:
 
     def _write(self, buf: bytes) -> None:
         if self.sock is None or not self.enabled:
+            return
+        if self.hold:
+            self._held.append(buf)
+            return
+        self._send_now(buf)
+
+    def release(self) -> None:
+        """Send every datagram queued while ``hold`` was set, in order."""
+        held, self._held = self._held, []
+        for buf in held:
+            self._send_now(buf)
+
+    def _send_now(self, buf: bytes) -> None:
+        if self.sock is None:
             return
         try:
             self.sock.sendto(buf, self.remote)

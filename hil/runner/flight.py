@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import math
 import shlex
+import shutil
 import socket
 import sys
 import time
@@ -74,6 +75,24 @@ def _free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
+REPORT_MARKERS = ("flight.jsonl", "summary.json", "flight.tlog")
+
+
+def _clear_previous_report(out: Path) -> None:
+    """A re-run into the same folder replaces the earlier flight's report (only a folder that
+    holds a report is cleared; anything else there is refused rather than deleted)."""
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise HilError(f"report folder {out} exists and is not a folder")
+    entries = list(out.iterdir())
+    if not entries:
+        return
+    if not any((out / m).exists() for m in REPORT_MARKERS):
+        raise HilError(f"report folder {out} is not empty and holds no earlier flight report; choose another --out")
+    shutil.rmtree(out)
+
+
 def default_stack_command() -> list[str]:
     return [sys.executable, "-m", "avoidance"]
 
@@ -100,6 +119,7 @@ class Flight:
         self.opt = options
         self.seed = scenario.seed if options.seed is None else options.seed
         self.out = options.out_dir
+        _clear_previous_report(self.out)
         self.out.mkdir(parents=True, exist_ok=True)
         self.events: list[tuple[int, str, str]] = []
         self.stack_values: dict[str, list[tuple[int, float]]] = {}
@@ -233,7 +253,15 @@ class Flight:
                 self._event(t, "stack_statustext", text.rstrip("\x00"))
 
     def _service_stack(self) -> None:
-        self._handle_stack_messages(self.ap.service_links(["offboard"]))
+        # Replies (COMMAND_ACK, PARAM_VALUE, ...) go out at once; telemetry stays held.
+        link = self.ap.links["offboard"]
+        held = link.hold
+        link.hold = False
+        try:
+            msgs = self.ap.service_links(["offboard"])
+        finally:
+            link.hold = held
+        self._handle_stack_messages(msgs)
 
     def _render_frame_set(self, seq: int) -> list[Image]:
         frame = self.sim.rig.render(self.sim)
@@ -293,6 +321,7 @@ class Flight:
         tick = 0
         wall0 = time.monotonic()
         lockstep = sc.mode == "lockstep" and not self.opt.realtime
+        ap.links["offboard"].hold = lockstep
         while sim.time_ns < duration_ns:
             t = sim.time_ns
             # process faults on the stack itself
@@ -371,6 +400,9 @@ class Flight:
         self.sim_end_ns = sim.time_ns
 
     def _send(self, seq: int, capture_ns: int, imgs: list[Image]) -> bool:
+        # The stack learns the autopilot's state up to now, together with the frame, and
+        # nothing newer until the next frame: what it decides cannot depend on wall timing.
+        self.ap.links["offboard"].release()
         try:
             self.server.send_frame_set(seq, capture_ns, imgs)
         except FrameTransportError as exc:
