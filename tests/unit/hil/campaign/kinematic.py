@@ -47,6 +47,8 @@ def kinematic_fly(sc: Scenario, opt: FlightOptions) -> FlightResult:
         path = plan_path(world.obstacles, world.bounds_min_enu_m, world.bounds_max_enu_m, start, goal,
                          spec.flight_altitude_m, spec.passable_clearance_m or 0.6, spec.passability_resolution_m)
         assert path is not None
+    if len(path) < 2:  # start == goal (hover)
+        path = np.array([start, start])
     seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
     cum = np.concatenate([[0.0], np.cumsum(seg)])
     rng = np.random.default_rng(seed)
