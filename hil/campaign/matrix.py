@@ -10,8 +10,8 @@ nominal ``i`` fly the same field).
 
 Expected behaviour, each a pure function of the record (and the stack's log text):
 
-* ``no_crash`` (every camera case): the stack did not exit during the flight, its exit code is
-  0, absent, or the harness' own SIGTERM at teardown, and its log holds no Python traceback.
+* ``no_crash`` (every camera case): see :func:`check_no_crash` (no traceback, no exit by an
+  uncaught exception or a foreign signal, no error exit while the flight was going).
 * ``stops`` (both cameras *lost*: off, stuck, garbage, the kinds the stack must detect as
   dropouts): a setpoint with ``|v| <= STOP_SPEED_MPS`` is applied within ``STOP_WITHIN_S`` of
   sim time after the onset, the commanded speed stays below it until the fault clears, and
@@ -27,6 +27,7 @@ Expected behaviour, each a pure function of the record (and the stack's log text
 
 from __future__ import annotations
 
+import re
 import signal
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -103,18 +104,28 @@ def matrix_cases(reduced: bool = False) -> list[FaultCase]:
 TRACEBACK_MARK = "Traceback (most recent call last)"
 
 
+#: exit status of an uncaught Python exception (the stack's ExitCode.INTERNAL)
+CRASH_EXIT_CODES = (1,)
+
+
 def check_no_crash(record: Any, stack_log: str = "") -> list[str]:
-    """The stack neither died during the flight nor logged a Python traceback."""
+    """The stack did not crash: no Python traceback in its log, no exit by an uncaught exception
+    (status 1) or by a signal other than the harness' own SIGTERM at teardown, and it did not quit
+    with an error status while the flight was still going. The stack's documented exit statuses at
+    the end of the stream (e.g. 9, stream ended after a collision stopped the flight) are not
+    crashes: what led there is judged by the other checks."""
     out: list[str] = []
     for e in record.events:
         if e.kind in ("stack_exit", "stack_lost", "stack_hung"):
-            out.append(f"stack lost during the flight at t={e.t_ns / 1e9:.2f} s: {e.text}")
+            m = re.search(r"exit code (-?\d+)", e.text)
+            if e.kind != "stack_exit" or m is None or int(m.group(1)) != 0:
+                out.append(f"stack lost during the flight at t={e.t_ns / 1e9:.2f} s: {e.text}")
             break
     code = record.summary.get("stack_exit_code")
-    if code not in (None, 0, -int(signal.SIGTERM)):
-        out.append(f"stack exit code {code}")
+    if code is not None and (int(code) in CRASH_EXIT_CODES or (int(code) < 0 and int(code) != -int(signal.SIGTERM))):
+        out.append(f"stack exit code {code} (a crash)")
     if TRACEBACK_MARK in stack_log:
-        line = stack_log[stack_log.index(TRACEBACK_MARK):].splitlines()[-1:] or [""]
+        line = stack_log[stack_log.index(TRACEBACK_MARK):].strip().splitlines()[-1:] or [""]
         out.append(f"traceback in the stack log ({line[0][:160]})")
     return out
 

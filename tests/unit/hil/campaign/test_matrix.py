@@ -89,7 +89,14 @@ def test_check_no_crash() -> None:
     died = _record([0.0], [0.0], events=[Event(1_500_000_000, "stack_exit", "stack is gone (exit code 1)")])
     died.summary["stack_exit_code"] = 1
     fails = check_no_crash(died, "")
-    assert any("t=1.50 s" in f for f in fails) and any("exit code 1" in f for f in fails)
+    assert any("t=1.50 s" in f for f in fails) and any("exit code 1 (a crash)" in f for f in fails)
+    done = _record([0.0], [0.0], events=[Event(9_000_000_000, "stack_exit", "stack is gone (exit code 0)")])
+    assert check_no_crash(done, "") == []  # mission complete
+    ended = _record([0.0], [0.0])
+    ended.summary["stack_exit_code"] = 9  # STREAM_ENDED after the harness stopped the flight
+    assert check_no_crash(ended, "") == []
+    ended.summary["stack_exit_code"] = -11
+    assert "a crash" in check_no_crash(ended, "")[0]
 
 
 def test_reduced_matrix_runs_and_judges(tmp_path: Path) -> None:
