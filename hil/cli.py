@@ -63,7 +63,9 @@ def _cmd_check(args: argparse.Namespace) -> int:
 def _cmd_replay(args: argparse.Namespace) -> int:
     from hil.replay import run_replay
 
-    return run_replay(Path(args.bag), out=args.out, stack_command=args.stack_command, mono=args.mono)
+    return run_replay(
+        Path(args.bag), out=args.out, stack_command=args.stack_command, mono=args.mono, calibration=args.calibration
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -95,7 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("bag", help="a flight's bag folder (runs/fly/.../bag)")
     rp.add_argument("--out", type=Path, default=None)
     rp.add_argument("--stack-command", default=None)
-    rp.add_argument("--mono", choices=["oracle", "cnn"], default=None)
+    rp.add_argument("--mono", choices=["oracle", "cnn"], default=None, help="default: oracle when the bag has depth")
+    rp.add_argument("--calibration", type=Path, default=None, help="rig calibration (default: rig.yaml beside the bag)")
     rp.set_defaults(func=_cmd_replay)
 
     try:

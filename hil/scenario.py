@@ -87,7 +87,7 @@ class Scenario(_Strict):
     pass_criteria: PassCriteria = Field(default_factory=PassCriteria)
     faults: list[Fault] = Field(default_factory=list)
     record_images: bool = True
-    record_depth: bool = False
+    record_depth: bool | None = None  # None: record depth when the stack uses the oracle (replay needs it)
     autopilot_params: dict[str, float] = Field(default_factory=dict)
 
     @field_validator("name")

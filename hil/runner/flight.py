@@ -198,8 +198,14 @@ class Flight:
 
             images = self.sc.record_images if self.opt.record_images is None else self.opt.record_images
             self._recorder = FlightRecorder(
-                self.out, images=images, depth=self.sc.record_depth, estimate_origin_enu=self.start_enu
+                self.out, images=images, depth=images and self._record_depth, estimate_origin_enu=self.start_enu
             )
+
+    @property
+    def _record_depth(self) -> bool:
+        if self.sc.record_depth is not None:
+            return self.sc.record_depth
+        return (self.opt.mono or self.sc.stack.mono) == "oracle"
 
     # ---------------------------------------------------------------- events
     def _event(self, t_ns: int, kind: str, text: str) -> None:
@@ -280,8 +286,8 @@ class Flight:
                 seq,
                 left_rgb=got.get((CAM_LEFT, ENC_RGB8)),
                 right_rgb=got.get((CAM_RIGHT, ENC_RGB8)),
-                left_depth=frame.left.depth if self.sc.record_depth else None,
-                right_depth=frame.right.depth if self.sc.record_depth else None,
+                left_depth=got.get((CAM_LEFT, ENC_DEPTH32F)) if self._record_depth else None,
+                right_depth=got.get((CAM_RIGHT, ENC_DEPTH32F)) if self._record_depth else None,
             )
         return delivered
 

@@ -82,3 +82,18 @@ def test_stack_lost_mid_flight_failsafe_lands_and_nothing_is_left(hil_fly, fault
     assert _port_free(socket.SOCK_STREAM, int(port))
     udp = int(res.summary["stack_command"].split("udpin:127.0.0.1:")[1].split()[0])
     assert _port_free(socket.SOCK_DGRAM, udp)
+
+
+def test_replay_of_a_recorded_flight_gives_the_recorded_commands(hil_fly, tmp_path):
+    import json
+
+    from hil.replay import run_replay
+
+    res = hil_fly("open_field", record_images=True, overrides={"duration_s": 12.0})
+    assert res.record.image_counts.get("left_rgb", 0) > 50
+    assert res.record.image_counts.get("left_depth", 0) > 50  # oracle flights record depth for replay
+    code = run_replay(res.out_dir, out=tmp_path / "replay", quiet=True)
+    out = json.loads((tmp_path / "replay" / "replay.json").read_text())
+    assert code == 0, out
+    assert out["matched"] > 50 and out["missing"] == 0
+    assert out["max_velocity_diff_mps"] < 1e-6
