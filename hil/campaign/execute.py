@@ -66,7 +66,6 @@ def run_job(job: FlightJob, fly_fn: FlyFn | None = None, extra_checks: ChecksFn 
     if out.exists():  # a rerun into the same folder starts from a clean flight folder
         shutil.rmtree(out)
     out.mkdir(parents=True)
-    (out / "scenario.json").write_text(json.dumps(job.scenario, indent=2) + "\n")
     outcome: dict[str, Any] = {
         "key": job.key, "group": job.group, "index": job.index, "seed": job.seed,
         "world_digest": job.world_digest, "factors": dict(job.factors), "out_dir": str(out),
@@ -105,6 +104,8 @@ def run_job(job: FlightJob, fly_fn: FlyFn | None = None, extra_checks: ChecksFn 
                        stack_exit_code=None, trajectory_digest=None,
                        error=f"{type(exc).__name__}: {exc}", failures=[f"harness error: {exc}"], checks={},
                        has_record=False, traceback=traceback.format_exc())
+    # written after the flight: the runner wants an empty (or earlier-report) folder
+    (out / "scenario.json").write_text(json.dumps(job.scenario, indent=2) + "\n")
     (out / "outcome.json").write_text(json.dumps(outcome, indent=2, default=str) + "\n")
     return outcome
 
