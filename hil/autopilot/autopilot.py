@@ -459,6 +459,13 @@ class Autopilot:
             if link is None:
                 continue
             for data, _new in link.receive():
+                # A UDP datagram carries whole packets: a torn packet must not swallow the
+                # start of the next datagram, so each datagram is parsed on its own.
+                if link.mav.buf_len() > 0:
+                    self.counters["bad_data"] += 1
+                link.mav.buf = bytearray()
+                link.mav.buf_index = 0
+                link.mav.expected_length = mavlink.HEADER_LEN_V1 + 2
                 try:
                     msgs = link.mav.parse_buffer(data) or []
                 except Exception:  # pymavlink should not raise with robust parsing; never crash
@@ -576,6 +583,10 @@ class Autopilot:
         def pick(vals: tuple[float, float, float], bits: tuple[int, int, int]) -> np.ndarray:
             return np.array([float(v) if not (mask & b) else math.nan for v, b in zip(vals, bits, strict=True)])
 
+        raw = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.afx, msg.afy, msg.afz)
+        if any(not (mask & (1 << i)) and not math.isfinite(float(v)) for i, v in enumerate(raw)):
+            self.counters["invalid_fields"] += 1  # a field the mask says is used is NaN/inf
+            return
         pos = pick((msg.x, msg.y, msg.z), (1, 2, 4))
         vel = pick((msg.vx, msg.vy, msg.vz), (8, 16, 32))
         acc = pick((msg.afx, msg.afy, msg.afz), (64, 128, 256))

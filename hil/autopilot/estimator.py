@@ -158,7 +158,7 @@ class Estimator:
     BARO_TIMEOUT_NS = 1_000_000_000
     IMU_TIMEOUT_NS = 100_000_000
 
-    def __init__(self, accel_noise: float = 1.0, baro_std_m: float = 0.5) -> None:
+    def __init__(self, accel_noise: float = 0.5, baro_std_m: float = 0.5) -> None:
         self.att = AttitudeFilter()
         kf = KalmanFilter(dim_x=10, dim_z=3)
         kf.x = np.zeros((10, 1))

@@ -23,7 +23,7 @@ from vehicle.worlds import generate_world
 
 pytestmark = pytest.mark.integration
 
-VEL_ONLY = 0b0000_1101_1100_0111  # ignore pos, acc, yaw rate; use velocity + yaw
+VEL_ONLY = 0b0000_1101_1100_0111  # velocity only (position, acceleration, yaw, yaw rate ignored)
 
 
 class Client:
