@@ -27,7 +27,6 @@ Expected behaviour, each a pure function of the record (and the stack's log text
 
 from __future__ import annotations
 
-import re
 import signal
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -115,13 +114,12 @@ def check_no_crash(record: Any, stack_log: str = "") -> list[str]:
     the end of the stream (e.g. 9, stream ended after a collision stopped the flight) are not
     crashes: what led there is judged by the other checks."""
     out: list[str] = []
-    for e in record.events:
-        if e.kind in ("stack_exit", "stack_lost", "stack_hung"):
-            m = re.search(r"exit code (-?\d+)", e.text)
-            if e.kind != "stack_exit" or m is None or int(m.group(1)) != 0:
-                out.append(f"stack lost during the flight at t={e.t_ns / 1e9:.2f} s: {e.text}")
-            break
     code = record.summary.get("stack_exit_code")
+    for e in record.events:
+        if e.kind == "stack_hung" or (e.kind in ("stack_exit", "stack_lost") and code != 0):
+            # a stack that finished its mission closes the connection and exits 0: not a crash
+            out.append(f"stack lost during the flight at t={e.t_ns / 1e9:.2f} s: {e.text}")
+            break
     if code is not None and (int(code) in CRASH_EXIT_CODES or (int(code) < 0 and int(code) != -int(signal.SIGTERM))):
         out.append(f"stack exit code {code} (a crash)")
     if TRACEBACK_MARK in stack_log:

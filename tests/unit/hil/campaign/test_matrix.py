@@ -90,8 +90,9 @@ def test_check_no_crash() -> None:
     died.summary["stack_exit_code"] = 1
     fails = check_no_crash(died, "")
     assert any("t=1.50 s" in f for f in fails) and any("exit code 1 (a crash)" in f for f in fails)
-    done = _record([0.0], [0.0], events=[Event(9_000_000_000, "stack_exit", "stack is gone (exit code 0)")])
-    assert check_no_crash(done, "") == []  # mission complete
+    done = _record([0.0], [0.0], events=[Event(9_000_000_000, "stack_lost", "the stack closed the frame connection"),
+                                         Event(9_000_000_000, "stack_exit", "stack is gone (exit code None)")])
+    assert check_no_crash(done, "") == []  # mission complete: it closed the stream and exited 0
     ended = _record([0.0], [0.0])
     ended.summary["stack_exit_code"] = 9  # STREAM_ENDED after the harness stopped the flight
     assert check_no_crash(ended, "") == []
