@@ -315,7 +315,16 @@ class Autopilot:
             u = np.zeros(4)
         self.motor_cmd = u
         self.thrust = att_sp.thrust
+        was = self.land_det.landed
         self.land_det.update(t, True, att_sp.thrust, self.hover_thrust, est, p, True)
+        self._landed_transition(t, was)
+
+    def _landed_transition(self, t: int, was_landed: bool) -> None:
+        now = self.land_det.landed
+        if was_landed and not now:
+            self._emit(t, "Takeoff detected", SEV_INFO)
+        elif not was_landed and now and self.commander.armed:
+            self._emit(t, "Landing detected", SEV_INFO)
 
     def _wants_takeoff(self, sp: Setpoint, est: Estimate) -> bool:
         z = float(est.position_ned[2])
@@ -412,6 +421,8 @@ class Autopilot:
     # ------------------------------------------------------------------ events / out
     def _emit(self, t: int, text: str, severity: int = SEV_INFO) -> None:
         self.events.append((t, text))
+        if self.failures.get(UNIT_MAVLINK, F_OK) == F_OFF:
+            return  # the link is "lost": events are recorded, not sent
         raw = text.encode("utf-8", errors="replace")
         if len(raw) <= 50:
             msgs = [M.MAVLink_statustext_message(severity, raw)]
@@ -431,7 +442,7 @@ class Autopilot:
 
     def _send_telemetry(self, t: int) -> None:
         if self.failures.get(UNIT_MAVLINK, F_OK) == F_OFF:
-            return  # MAVLINK_SIGNAL failure: the vehicle goes silent (commands are still acked)
+            return  # MAVLINK_SIGNAL failure: the vehicle goes silent (only INJECT_FAILURE is acked)
         cache: dict[str, MAVLink_message] = {}
         for name, link in self.links.items():
             for msg_name in self.schedules[name].due(t):
@@ -672,6 +683,13 @@ class Autopilot:
                     if alt < min_amsl - 0.1:
                         self._emit(t, f"Using minimum takeoff altitude: {self.params['MIS_TAKEOFF_ALT']:.2f} m", SEV_WARNING)
                     alt = min_amsl
+            cur_amsl = self.cfg.home_alt_m - float(self.est.out.position_ned[2])
+            if not math.isfinite(alt):
+                alt = self.cfg.home_alt_m - self.home_ned[2] + self.params["MIS_TAKEOFF_ALT"]
+                self._emit(t, f"Using minimum takeoff altitude: {self.params['MIS_TAKEOFF_ALT']:.2f} m", SEV_INFO)
+            if alt < cur_amsl:  # PX4 takeoff.cpp: never go down
+                alt = cur_amsl
+                self._emit(t, "Already higher than takeoff altitude", SEV_CRITICAL)
             self._ack(link, msg, cm.takeoff(t, h, alt))
         elif cmd == M.MAV_CMD_NAV_LAND:
             self._ack(link, msg, cm.land(t, h))

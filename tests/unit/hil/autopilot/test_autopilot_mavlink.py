@@ -193,3 +193,33 @@ def test_signing_rejects_unsigned_state_changes(make_ap: Factory) -> None:
     good.step(250 * 3)
     assert good.command(ARM, 1) == M.MAV_RESULT_ACCEPTED and good.ap.armed
     assert good.last["HEARTBEAT"]._signed
+
+
+def test_preflight_auto_disarm_and_takeoff_texts(make_ap: Factory) -> None:
+    ap, c = make_ap(params={"COM_DISARM_PRFLT": 2.0})
+    c.step(250 * 3)
+    assert c.command(ARM, 1) == M.MAV_RESULT_ACCEPTED
+    c.wait(lambda: not ap.armed, 2.5, "auto preflight disarm")
+    assert any("auto preflight" in t for t in c.texts)
+    assert c.command(ARM, 1) == M.MAV_RESULT_ACCEPTED
+    assert c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == M.MAV_RESULT_ACCEPTED
+    c.wait(lambda: not ap.landed, 3.0, "lift-off")
+    texts = "|".join(c.texts)
+    assert "Using minimum takeoff altitude: 2.50 m" in texts and "Takeoff detected" in texts
+    c.wait(lambda: ap.mode == "AUTO.LOITER", 8.0, "takeoff complete")
+    assert abs(float(ap.estimate.position_ned[2]) + 2.5) < 0.25  # MIS_TAKEOFF_ALT default
+
+
+def test_mavlink_signal_failure_silences_the_vehicle(make_ap: Factory) -> None:
+    ap, c = make_ap(params={"SYS_FAILURE_EN": 1.0})
+    c.step(250)
+    inj = M.MAV_CMD_INJECT_FAILURE
+    assert c.command(inj, M.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL, M.FAILURE_TYPE_OFF, 0) == M.MAV_RESULT_ACCEPTED
+    c.received.clear()
+    c.step(250)
+    assert not c.received  # silent: no telemetry, no STATUSTEXT
+    c.step(250 * 2)
+    assert c.command(ARM, 1) is None and not ap.armed  # input has no effect either
+    assert c.command(inj, M.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL, M.FAILURE_TYPE_OK, 0) == M.MAV_RESULT_ACCEPTED
+    c.step(250)
+    assert "HEARTBEAT" in {m.get_type() for m in c.received}
