@@ -35,6 +35,7 @@ from hil.autopilot.commander import (
 from hil.autopilot.config import AutopilotConfig
 from hil.autopilot.control import (
     AttitudeController,
+    AttitudeSetpoint,
     LandDetector,
     Mixer,
     PositionController,
@@ -68,6 +69,7 @@ F_OK, F_OFF, F_STUCK, F_GARBAGE = (
     M.FAILURE_TYPE_GARBAGE,
 )
 
+POS_CTL_PERIOD_NS = 20_000_000  # 50 Hz position/velocity control
 HEADING_PERIOD_NS = 100_000_000  # emulated heading sensor (stands in for the magnetometer)
 IDLE_THRUST = 0.0  # armed on the ground, not taking off
 MAVLINK_SIGNING_EPOCH_UNIX_S = 1_420_070_400  # 2015-01-01T00:00:00Z
@@ -132,6 +134,8 @@ class Autopilot:
         self.thrust = 0.0
         self.yaw_sp = 0.0
         self._last_ctrl_ns: int | None = None
+        self._last_pos_ns: int | None = None
+        self._att_sp: AttitudeSetpoint | None = None
         self._hold_pos: np.ndarray | None = None
         self._hold_yaw = 0.0
         self._mode_seen = self.commander.mode
@@ -259,23 +263,25 @@ class Autopilot:
         osig = self.offboard_last_ns is not None and (t - self.offboard_last_ns) <= int(
             self.params["COM_OF_LOSS_T"] * 1e9
         )
+        att = est.attitude_ok(t)
+        pos = est.local_position_valid(t)
+        vel = pos and est.velocity_variance_ok()
+        alt = est.altitude_valid(t)
         return Health(
             imu_ok=est.imu_ok(t),
             gps_ok=est.gps_ok(t),
             baro_ok=est.baro_ok(t),
-            attitude_ok=est.attitude_ok(t),
-            local_position_ok=est.local_position_valid(t),
-            velocity_ok=est.velocity_valid(t),
-            altitude_ok=est.altitude_valid(t),
-            converged=est.converged(t),
+            attitude_ok=att,
+            local_position_ok=pos,
+            velocity_ok=vel,
+            altitude_ok=alt,
+            converged=att and pos and vel and alt,
             offboard_signal=osig,
             offboard_kind=self.offboard_kind if osig else None,
         )
 
     # ------------------------------------------------------------------ control
     def _control(self, t: int) -> None:
-        dt = 0.004 if self._last_ctrl_ns is None else max(1e-4, (t - self._last_ctrl_ns) * 1e-9)
-        self._last_ctrl_ns = t
         cm = self.commander
         est = self.est.out
         p = self.params
@@ -288,21 +294,30 @@ class Autopilot:
             self.rate_ctl.reset()
             self.land_det.update(t, False, 0.0, self.hover_thrust, est, p, False)
             self._hold_pos = None
+            self._att_sp = None
+            self._last_ctrl_ns = t
             return
-        sp, max_up = self._mode_setpoint(t)
-        wants_takeoff = self._wants_takeoff(sp, est)
-        if self.land_det.landed and not wants_takeoff:
-            self.motor_cmd = np.full(4, IDLE_THRUST)
-            self.thrust = IDLE_THRUST
-            self.pos_ctl.reset()
-            self.rate_ctl.reset()
-            self.pos_ctl.pos_sp = sp.position.copy()
-            self.land_det.update(t, True, 0.0, self.hover_thrust, est, p, False)
-            return
-        att_sp = self.pos_ctl.update(est, sp, p, dt, est.yaw, max_up=max_up)
-        self.yaw_sp = math.atan2(att_sp.R[1, 0], att_sp.R[0, 0])
-        yaw_lim = p["MPC_YAWRAUTO_MAX"]
-        rates_sp = self.att_ctl.update(est.R, att_sp, p, yaw_lim)
+        dt = 0.004 if self._last_ctrl_ns is None else max(1e-4, (t - self._last_ctrl_ns) * 1e-9)
+        self._last_ctrl_ns = t
+        # Position control runs at POS_CTL_PERIOD_NS (PX4's mc_pos_control runs on each
+        # local-position update, ~50-100 Hz); attitude and rate control on every IMU sample.
+        if self._att_sp is None or self._last_pos_ns is None or t - self._last_pos_ns >= POS_CTL_PERIOD_NS:
+            pdt = 0.02 if self._last_pos_ns is None else max(1e-4, (t - self._last_pos_ns) * 1e-9)
+            self._last_pos_ns = t
+            sp, max_up = self._mode_setpoint(t)
+            if self.land_det.landed and not self._wants_takeoff(sp, est):
+                self.motor_cmd = np.full(4, IDLE_THRUST)
+                self.thrust = IDLE_THRUST
+                self.pos_ctl.reset()
+                self.rate_ctl.reset()
+                self.pos_ctl.pos_sp = sp.position.copy()
+                self.land_det.update(t, True, 0.0, self.hover_thrust, est, p, False)
+                self._att_sp = None
+                return
+            self._att_sp = self.pos_ctl.update(est, sp, p, pdt, est.yaw, max_up=max_up)
+            self.yaw_sp = math.atan2(self._att_sp.R[1, 0], self._att_sp.R[0, 0])
+        att_sp = self._att_sp
+        rates_sp = self.att_ctl.update(est.R, att_sp, p, p["MPC_YAWRAUTO_MAX"])
         torque = self.rate_ctl.update(est.rates_frd, rates_sp, p, dt, self.land_det.landed)
         u = self.mixer.mix(torque, att_sp.thrust)
         if self.failures.get(UNIT_MOTOR, F_OK) == F_OFF:

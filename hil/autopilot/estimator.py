@@ -45,7 +45,7 @@ def cross3(a: FloatArray, b: FloatArray) -> FloatArray:
 
 def norm3(v: FloatArray) -> float:
     """Euclidean norm of a small vector (faster than np.linalg.norm for 2-3 elements)."""
-    return math.sqrt(sum(float(x) * float(x) for x in v))
+    return math.hypot(*v.tolist())
 
 
 def _skew(w: FloatArray) -> FloatArray:
@@ -158,7 +158,8 @@ class Estimator:
     BARO_TIMEOUT_NS = 1_000_000_000
     IMU_TIMEOUT_NS = 100_000_000
 
-    def __init__(self, accel_noise: float = 0.5, baro_std_m: float = 0.5) -> None:
+    def __init__(self, accel_noise: float = 0.5, baro_std_m: float = 0.5, bias_walk: float = 0.05) -> None:
+        self.bias_walk = bias_walk
         self.att = AttitudeFilter()
         kf = KalmanFilter(dim_x=10, dim_z=3)
         kf.x = np.zeros((10, 1))
@@ -194,7 +195,7 @@ class Estimator:
         Q = np.zeros((10, 10))
         Q[0:6, 0:6] = (B[0:6, :] @ B[0:6, :].T) * q
         Q[6, 6] = (0.01**2) * dt  # slow baro offset drift
-        Q[7:10, 7:10] = np.eye(3) * (0.05**2) * dt  # bias random walk (m/s^2 per sqrt s)
+        Q[7:10, 7:10] = np.eye(3) * (self.bias_walk**2) * dt  # bias random walk (m/s^2 per sqrt s)
         self._dt_cache[dt_ns] = (F, B, Q)
         return F, B, Q
 
@@ -280,12 +281,15 @@ class Estimator:
             and self.gps_ok(now_ns)
             and P[0, 0] < self.POS_VAR_OK
             and P[1, 1] < self.POS_VAR_OK
-            and bool(np.all(np.isfinite(self.kf.x)))
+            and math.isfinite(float(self.kf.x.sum()))
         )
 
-    def velocity_valid(self, now_ns: int) -> bool:
+    def velocity_variance_ok(self) -> bool:
         P = self.kf.P
-        return self.local_position_valid(now_ns) and P[3, 3] < self.VEL_VAR_OK and P[4, 4] < self.VEL_VAR_OK
+        return bool(P[3, 3] < self.VEL_VAR_OK and P[4, 4] < self.VEL_VAR_OK)
+
+    def velocity_valid(self, now_ns: int) -> bool:
+        return self.local_position_valid(now_ns) and self.velocity_variance_ok()
 
     def altitude_valid(self, now_ns: int) -> bool:
         return (self.baro_ok(now_ns) or self.gps_ok(now_ns)) and self.kf.P[2, 2] < self.POS_VAR_OK
