@@ -24,7 +24,7 @@ class LinkConfig(BaseModel):
 
     name: str
     local_host: str = "127.0.0.1"
-    local_port: int = Field(ge=0, le=65535)
+    local_port: int = Field(default=0, ge=0, le=65535)
     remote_host: str = "127.0.0.1"
     remote_port: int = Field(ge=1, le=65535)
     # "onboard" uses PX4's MAVLINK_MODE_ONBOARD stream rates, "normal" PX4's GCS rates.

@@ -223,3 +223,38 @@ def test_mavlink_signal_failure_silences_the_vehicle(make_ap: Factory) -> None:
     assert c.command(inj, M.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL, M.FAILURE_TYPE_OK, 0) == M.MAV_RESULT_ACCEPTED
     c.step(250)
     assert "HEARTBEAT" in {m.get_type() for m in c.received}
+
+
+POS_ONLY = 0b0000_1101_1111_1000  # position (yaw, yaw rate ignored)
+POS_YAW = 0b0000_1001_1111_1000  # position + yaw
+VEL_YAWRATE = 0b0000_0101_1100_0111  # velocity + yaw rate
+
+
+def test_offboard_position_yaw_and_yaw_rate_limits(make_ap: Factory) -> None:
+    ap, c = make_ap(seed=4)
+    _takeoff(ap, c)
+    start = ap.estimate.position_ned.copy()
+    target = start + np.array([2.0, -1.0, -0.5])
+
+    def sp(mask: int, pos: np.ndarray, yaw: float = 0.0, yaw_rate: float = 0.0, vel=(0.0, 0.0, 0.0)) -> None:
+        c.send(M.MAVLink_set_position_target_local_ned_message(
+            ap.time_boot_ms, 1, 1, M.MAV_FRAME_LOCAL_NED, mask, *pos, *vel, 0, 0, 0, yaw, yaw_rate))
+        c.service()
+
+    sp(POS_YAW, target, yaw=math.pi / 2)
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0) == M.MAV_RESULT_ACCEPTED
+    for _ in range(8 * 5):
+        sp(POS_YAW, target, yaw=math.pi / 2)
+        c.step(50)
+    assert float(np.linalg.norm(ap.estimate.position_ned - target)) < 0.3
+    assert abs(ap.estimate.yaw - math.pi / 2) < 0.1
+    # A yaw-rate setpoint far above MPC_YAWRAUTO_MAX (45 deg/s) turns at that limit.
+    rates = []
+    for _ in range(3 * 5):
+        sp(VEL_YAWRATE, target, yaw_rate=3.0)
+        for _k in range(50):
+            c.step()
+            rates.append(float(ap.estimate.rates_frd[2]))
+    late = np.array(rates[len(rates) // 2:])
+    assert 0.6 < float(np.mean(late)) <= math.radians(45) * 1.1
+    assert ap.mode == "OFFBOARD" and np.all(np.isfinite(ap.motor_cmd))
