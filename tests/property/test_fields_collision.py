@@ -60,7 +60,8 @@ def field_scenario(seed: int, density: float, radius_scale: float) -> Scenario |
 def write_regression(sc: Scenario, why: str, directory: Path = REGRESSION_DIR) -> Path:
     """The scenario YAML of a failing field (name + digest of its content, so reruns overwrite)."""
     data = sc.model_dump(mode="json", exclude_defaults=True)
-    data["name"], data["description"] = sc.name, f"{sc.description}. Failure: {why}"
+    data = {"name": sc.name, "description": f"{sc.description}. Failure: {why}", "seed": sc.seed,
+            **{k: v for k, v in data.items() if k not in ("name", "description", "seed")}}
     text = yaml.safe_dump(data, sort_keys=False)
     directory.mkdir(parents=True, exist_ok=True)
     path = directory / f"{sc.name}-{hashlib.sha256(text.encode()).hexdigest()[:8]}.yaml"
