@@ -258,3 +258,34 @@ def test_offboard_position_yaw_and_yaw_rate_limits(make_ap: Factory) -> None:
     late = np.array(rates[len(rates) // 2:])
     assert 0.6 < float(np.mean(late)) <= math.radians(45) * 1.1
     assert ap.mode == "OFFBOARD" and np.all(np.isfinite(ap.motor_cmd))
+
+
+def test_gps_loss_in_flight_lands_and_rtl_returns_home(make_ap: Factory) -> None:
+    ap, c = make_ap(seed=6, params={"SYS_FAILURE_EN": 1.0, "RTL_RETURN_ALT": 3.0})
+    _takeoff(ap, c)
+    home = np.array(ap.home_ned)
+    # Fly 3 m north in offboard, then RTL: climb to RTL_RETURN_ALT, fly home, land.
+    target = ap.estimate.position_ned + np.array([3.0, 0.0, 0.0])
+    for k in range(5 * 5):
+        c.send(M.MAVLink_set_position_target_local_ned_message(
+            ap.time_boot_ms, 1, 1, M.MAV_FRAME_LOCAL_NED, POS_ONLY, *target, 0, 0, 0, 0, 0, 0, 0, 0))
+        c.service()
+        if k == 0:
+            assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0) == M.MAV_RESULT_ACCEPTED
+        c.step(50)
+    assert c.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH) == M.MAV_RESULT_ACCEPTED and ap.mode == "AUTO.RTL"
+    top = []
+    c.wait(lambda: (top.append(float(ap.estimate.position_ned[2])) or True) and ap.landed, 30.0, "RTL landing")
+    assert min(top) < home[2] - 2.7  # climbed to about RTL_RETURN_ALT
+    assert float(np.linalg.norm(ap.estimate.position_ned[0:2] - home[0:2])) < 0.5
+    c.wait(lambda: not ap.armed, 3.0, "auto-disarm")
+    # GPS lost while holding: local position invalid -> failsafe Land on baro altitude.
+    assert c.command(ARM, 1) == M.MAV_RESULT_ACCEPTED
+    assert c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == M.MAV_RESULT_ACCEPTED
+    c.wait(lambda: ap.mode == "AUTO.LOITER", 10.0, "takeoff")
+    inj = M.MAV_CMD_INJECT_FAILURE
+    assert c.command(inj, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OFF, 0) == M.MAV_RESULT_ACCEPTED
+    c.wait(lambda: ap.mode == "AUTO.LAND", 2.0, "failsafe land")
+    assert any("no local position" in t for t in c.texts)
+    c.wait(lambda: ap.landed, 15.0, "landed without GPS")
+    assert ap.sim.true_state().position_enu_m[2] < 0.3 and not ap.sim.collisions()
