@@ -755,6 +755,10 @@ class Autopilot:
     def _set_home(self) -> None:
         p = self.est.out.position_ned
         self.home_ned = (float(p[0]), float(p[1]), float(p[2]))
+        if self.failures.get(UNIT_MAVLINK, F_OK) != F_OFF:
+            msg = tm.home_position(self)  # PX4 publishes HOME_POSITION when home changes
+            for link in self.links.values():
+                link.send(msg)
 
     def _inject_failure(self, t: int, p: list[float]) -> int:
         if self.params["SYS_FAILURE_EN"] != 1:

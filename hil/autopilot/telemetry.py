@@ -42,6 +42,7 @@ ONBOARD_RATES_HZ: dict[str, float] = {
     "SYSTEM_TIME": 1.0,
     "HOME_POSITION": 0.5,
     "BATTERY_STATUS": 0.5,
+    "GPS_RAW_INT": 5.0,  # PX4: "unlimited" (each GPS update); the position sensor runs at 10 Hz
 }
 
 NORMAL_RATES_HZ: dict[str, float] = {
@@ -58,6 +59,7 @@ NORMAL_RATES_HZ: dict[str, float] = {
     "SYSTEM_TIME": 1.0,
     "HOME_POSITION": 0.5,
     "BATTERY_STATUS": 0.5,
+    "GPS_RAW_INT": 1.0,
 }
 
 # Fixed epoch for SYSTEM_TIME.time_unix_usec (2026-01-01T00:00:00Z) + sim time: deterministic.
@@ -304,6 +306,25 @@ def position_target_local_ned(ap: Autopilot) -> MAVLink_message:
     )
 
 
+def gps_raw_int(ap: Autopilot) -> MAVLink_message:
+    """The position sensor as a GPS receiver (fix, accuracy) at the estimate's position."""
+    ok = ap.est.gps_ok(ap.time_ns)
+    p = ap.estimate.position_ned
+    c = ap.cfg
+    lat, lon, alt = ned_to_geodetic(float(p[0]), float(p[1]), float(p[2]), c.home_lat_deg, c.home_lon_deg, c.home_alt_m)
+    v = ap.estimate.velocity_ned
+    vel = math.hypot(float(v[0]), float(v[1]))
+    cog = int(round(math.degrees(math.atan2(float(v[1]), float(v[0]))) % 360.0 * 100)) % 36000
+    return M.MAVLink_gps_raw_int_message(
+        ap.time_ns // 1000,
+        M.GPS_FIX_TYPE_3D_FIX if ok else M.GPS_FIX_TYPE_NO_FIX,
+        int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+        50 if ok else 65535, 80 if ok else 65535,
+        min(65534, int(round(vel * 100))), cog if vel > 0.05 else 65535,
+        12 if ok else 0,
+    )
+
+
 def autopilot_version(ap: Autopilot) -> MAVLink_message:
     caps = (
         M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
@@ -338,6 +359,7 @@ BUILDERS: dict[str, Callable[[Autopilot], MAVLink_message]] = {
     "HOME_POSITION": home_position,
     "BATTERY_STATUS": battery_status,
     "POSITION_TARGET_LOCAL_NED": position_target_local_ned,
+    "GPS_RAW_INT": gps_raw_int,
     "AUTOPILOT_VERSION": autopilot_version,
 }
 

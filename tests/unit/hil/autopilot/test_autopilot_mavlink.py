@@ -36,7 +36,7 @@ def test_heartbeat_and_onboard_rates(make_ap: Factory) -> None:
     assert 49 <= _count(c, "ATTITUDE_QUATERNION") <= 51
     lp = c.last["LOCAL_POSITION_NED"]
     assert lp.time_boot_ms <= ap.time_boot_ms and ap.time_boot_ms - lp.time_boot_ms < 40
-    for name in ("GLOBAL_POSITION_INT", "ALTITUDE", "EXTENDED_SYS_STATE", "SYS_STATUS", "SYSTEM_TIME",
+    for name in ("GLOBAL_POSITION_INT", "ALTITUDE", "EXTENDED_SYS_STATE", "SYS_STATUS", "SYSTEM_TIME", "GPS_RAW_INT",
                  "ESTIMATOR_STATUS", "POSITION_TARGET_LOCAL_NED"):
         assert name in c.last, name
     assert c.last["EXTENDED_SYS_STATE"].landed_state == M.MAV_LANDED_STATE_ON_GROUND
