@@ -42,7 +42,7 @@ from hil.autopilot.control import (
     RateController,
     Setpoint,
 )
-from hil.autopilot.errors import ParamError
+from hil.autopilot.errors import LinkError, ParamError
 from hil.autopilot.estimator import Estimate, Estimator
 from hil.autopilot.link import UdpLink
 from hil.autopilot.modes import mode_from_ids
@@ -483,7 +483,7 @@ class Autopilot:
         for name in names if names is not None else list(self.links):
             link = self.links.get(name)
             if link is None:
-                continue
+                raise LinkError(f"service_links: no link named {name!r}; links: {sorted(self.links)}")
             for data, _new in link.receive():
                 # A UDP datagram carries whole packets: a torn packet must not swallow the
                 # start of the next datagram, so each datagram is parsed on its own.

@@ -237,9 +237,8 @@ class Commander:
         if action == "TERMINATE":
             self.terminate(now, "offboard signal lost")
             return
-        target = action
-        if self.mode_allowed(target, h) is not None:
-            # Fall back like PX4's failsafe chain: Hold -> Land -> terminate is not needed here,
-            # Land only needs an altitude estimate.
-            target = "AUTO.LAND" if self.mode_allowed("AUTO.LAND", h) is None else "AUTO.LAND"
+        # PX4's failsafe fallback: when the chosen action's mode cannot be flown with the
+        # estimate at hand, land (Land needs only an altitude estimate; without one PX4
+        # would descend blind, which the emulator's Land does too, level with no xy hold).
+        target = action if self.mode_allowed(action, h) is None else "AUTO.LAND"
         self._set_mode(now, target, "failsafe")

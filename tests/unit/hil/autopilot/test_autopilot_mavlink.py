@@ -289,3 +289,17 @@ def test_gps_loss_in_flight_lands_and_rtl_returns_home(make_ap: Factory) -> None
     assert any("no local position" in t for t in c.texts)
     c.wait(lambda: ap.landed, 15.0, "landed without GPS")
     assert ap.sim.true_state().position_enu_m[2] < 0.3 and not ap.sim.collisions()
+
+
+def test_link_errors_name_the_problem(make_ap: Factory) -> None:
+    import pytest
+
+    from hil.autopilot import Autopilot, AutopilotConfig, LinkConfig, LinkError
+
+    ap, _c = make_ap()
+    with pytest.raises(LinkError, match="no link named 'gcs'"):
+        ap.service_links(["gcs"])
+    taken = ap.links["offboard"].local_port
+    cfg = AutopilotConfig(links=[LinkConfig(name="dup", local_port=taken, remote_port=9)])
+    with pytest.raises(LinkError, match=f"'dup'.*{taken}"):
+        Autopilot(ap.sim, cfg, seed=0)
