@@ -141,6 +141,9 @@ class Autopilot:
         self._mode_seen = self.commander.mode
         self._rtl_phase = 0
         self.offboard_sp: Setpoint | None = None
+        self.offboard_att: AttitudeSetpoint | None = None
+        self.offboard_rates: np.ndarray | None = None
+        self.offboard_thrust = 0.0
         self.offboard_kind: str | None = None
         self.offboard_last_ns: int | None = None
 
@@ -299,6 +302,9 @@ class Autopilot:
             return
         dt = 0.004 if self._last_ctrl_ns is None else max(1e-4, (t - self._last_ctrl_ns) * 1e-9)
         self._last_ctrl_ns = t
+        if cm.mode == "OFFBOARD" and self.offboard_kind in ("attitude", "rates"):
+            self._control_attitude_offboard(t, dt)
+            return
         # Position control runs at POS_CTL_PERIOD_NS (PX4's mc_pos_control runs on each
         # local-position update, ~50-100 Hz); attitude and rate control on every IMU sample.
         if self._att_sp is None or self._last_pos_ns is None or t - self._last_pos_ns >= POS_CTL_PERIOD_NS:
@@ -332,6 +338,32 @@ class Autopilot:
         self.thrust = att_sp.thrust
         was = self.land_det.landed
         self.land_det.update(t, True, att_sp.thrust, self.hover_thrust, est, p, True)
+        self._landed_transition(t, was)
+
+    def _control_attitude_offboard(self, t: int, dt: float) -> None:
+        """Offboard attitude / body-rate control: the position controller is bypassed."""
+        est = self.est.out
+        p = self.params
+        thrust = self.offboard_thrust
+        self._att_sp = None
+        if self.land_det.landed and thrust < 0.5 * self.hover_thrust:
+            self.motor_cmd = np.full(4, IDLE_THRUST)
+            self.thrust = IDLE_THRUST
+            self.rate_ctl.reset()
+            self.land_det.update(t, True, 0.0, self.hover_thrust, est, p, False)
+            return
+        if self.offboard_att is not None:
+            rates_sp = self.att_ctl.update(est.R, self.offboard_att, p, p["MC_YAWRATE_MAX"])
+        else:
+            assert self.offboard_rates is not None
+            lim = np.radians([p["MC_ROLLRATE_MAX"], p["MC_PITCHRATE_MAX"], p["MC_YAWRATE_MAX"]])
+            rates_sp = np.clip(self.offboard_rates, -lim, lim)
+        torque = self.rate_ctl.update(est.rates_frd, rates_sp, p, dt, self.land_det.landed)
+        u = self.mixer.mix(torque, thrust)
+        self.motor_cmd = u if np.all(np.isfinite(u)) else np.zeros(4)
+        self.thrust = thrust
+        was = self.land_det.landed
+        self.land_det.update(t, True, thrust, self.hover_thrust, est, p, True)
         self._landed_transition(t, was)
 
     def _landed_transition(self, t: int, was_landed: bool) -> None:
@@ -543,6 +575,8 @@ class Autopilot:
             self._handle_command(link, msg, mtype == "COMMAND_INT")
         elif mtype == "SET_POSITION_TARGET_LOCAL_NED":
             self._handle_setpoint(msg)
+        elif mtype == "SET_ATTITUDE_TARGET":
+            self._handle_attitude_target(msg)
         elif mtype == "PARAM_REQUEST_LIST":
             for i, name in enumerate(self.params):
                 link.send(self._param_value(name, i))
@@ -651,6 +685,42 @@ class Autopilot:
             self.offboard_kind = "velocity"
         else:
             self.offboard_kind = "acceleration"
+        self.offboard_last_ns = self.time_ns
+        self.health = self._health(self.time_ns)
+
+    def _handle_attitude_target(self, msg: MAVLink_message) -> None:
+        """SET_ATTITUDE_TARGET (PX4 offboard attitude or body-rate control + thrust)."""
+        mask = int(msg.type_mask)
+        thrust = float(msg.thrust)
+        if mask & M.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE or not (math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
+            self.counters["invalid_fields"] += 1  # the emulator needs a thrust in [0, 1]
+            return
+        rate_bits = (
+            M.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE,
+            M.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE,
+            M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+        )
+        raw_rates = (float(msg.body_roll_rate), float(msg.body_pitch_rate), float(msg.body_yaw_rate))
+        rates = np.array([0.0 if mask & b else r for r, b in zip(raw_rates, rate_bits, strict=True)])
+        if not (np.all(np.isfinite(rates)) and np.all(np.abs(rates) <= 50.0)):
+            self.counters["invalid_fields"] += 1
+            return
+        if mask & M.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
+            self.offboard_att = None
+            self.offboard_rates = rates
+            self.offboard_kind = "rates"
+        else:
+            q = [float(v) for v in msg.q]
+            n = math.sqrt(sum(v * v for v in q)) if all(math.isfinite(v) for v in q) else 0.0
+            if not 0.5 < n < 1.5:
+                self.counters["invalid_fields"] += 1
+                return
+            w, x, y, z = (v / n for v in q)
+            R = frames.quat_xyzw_to_matrix([x, y, z, w])  # MAVLink q is body FRD -> NED, (w, x, y, z)
+            self.offboard_att = AttitudeSetpoint(R=R, thrust=thrust, yawspeed_ff=float(rates[2]))
+            self.offboard_rates = None
+            self.offboard_kind = "attitude"
+        self.offboard_thrust = thrust
         self.offboard_last_ns = self.time_ns
         self.health = self._health(self.time_ns)
 

@@ -58,7 +58,7 @@ class Health:
     altitude_ok: bool = False
     converged: bool = False
     offboard_signal: bool = False  # newest setpoint no older than COM_OF_LOSS_T
-    offboard_kind: str | None = None  # "position", "velocity", "acceleration"
+    offboard_kind: str | None = None  # "position", "velocity", "acceleration", "attitude", "rates"
 
 
 EmitFn = Callable[[int, str, int], None]

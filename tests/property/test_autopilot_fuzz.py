@@ -123,7 +123,7 @@ def test_dialect_packets_keep_invariants(rig: Any, pkt: bytes, garble: bool, cut
 def test_nan_and_out_of_range_fields_change_nothing(rig: Any, data: st.DataObject) -> None:
     _sim, ap, c = rig
     nan = data.draw(st.sampled_from([math.nan, math.inf, -math.inf, 1e38]))
-    kind = data.draw(st.sampled_from(["arm", "mode", "mode_int", "param", "setpoint", "interval"]))
+    kind = data.draw(st.sampled_from(["arm", "mode", "mode_int", "param", "setpoint", "interval", "attitude"]))
     before = (ap.armed, ap.mode, dict(ap.params), ap.offboard_last_ns, ap.commander.takeoff_alt_amsl)
     if kind == "arm":
         msg: Any = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, nan, 21196, 0, 0, 0, 0, 0)
@@ -141,6 +141,15 @@ def test_nan_and_out_of_range_fields_change_nothing(rig: Any, data: st.DataObjec
         vals = [0.0] * 10
         vals[data.draw(st.sampled_from(used[mask]))] = nan  # a field the mask says is used
         msg = M.MAVLink_set_position_target_local_ned_message(0, 1, 1, M.MAV_FRAME_LOCAL_NED, mask, *vals, 0.0)
+    elif kind == "attitude":
+        q = [1.0, 0.0, 0.0, 0.0]
+        thrust = 0.5
+        which = data.draw(st.integers(0, 4))
+        if which < 4:
+            q[which] = nan
+        else:
+            thrust = nan
+        msg = M.MAVLink_set_attitude_target_message(0, 1, 1, 0, q, 0, 0, 0, thrust)
     else:
         msg = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, nan, nan, 0, 0, 0, 0, 0)
     c.send(msg)

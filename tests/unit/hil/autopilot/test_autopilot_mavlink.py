@@ -303,3 +303,27 @@ def test_link_errors_name_the_problem(make_ap: Factory) -> None:
     cfg = AutopilotConfig(links=[LinkConfig(name="dup", local_port=taken, remote_port=9)])
     with pytest.raises(LinkError, match=f"'dup'.*{taken}"):
         Autopilot(ap.sim, cfg, seed=0)
+
+
+def test_offboard_attitude_target_tilts_and_accelerates(make_ap: Factory) -> None:
+    ap, c = make_ap(seed=8)
+    _takeoff(ap, c)
+    hover = ap.hover_thrust
+    pitch = math.radians(-5.0)  # nose down (FRD pitch < 0) -> accelerate forward
+    yaw = ap.estimate.yaw
+    cy, sy, cp, sp_ = math.cos(yaw / 2), math.sin(yaw / 2), math.cos(pitch / 2), math.sin(pitch / 2)
+    q = [cy * cp, -sy * sp_, cy * sp_, sy * cp]  # (w, x, y, z) of yaw then pitch (ZYX)
+    v0 = ap.estimate.velocity_ned.copy()
+    for k in range(2 * 20):
+        c.send(M.MAVLink_set_attitude_target_message(ap.time_boot_ms, 1, 1, 0b0000_0111, q, 0, 0, 0,
+                                                     hover / math.cos(pitch)))
+        c.service()
+        if k == 0:
+            assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0) == M.MAV_RESULT_ACCEPTED
+        c.step(12)
+    assert ap.mode == "OFFBOARD" and ap.offboard_kind == "attitude"
+    assert abs(ap.estimate.pitch - pitch) < math.radians(1.5)
+    dv = ap.estimate.velocity_ned - v0
+    forward = np.array([math.cos(yaw), math.sin(yaw)])
+    assert float(np.dot(dv[0:2], forward)) > 0.8  # ~0.86 m/s^2 for ~1.9 s
+    assert abs(float(dv[2])) < 0.5
