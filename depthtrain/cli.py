@@ -29,9 +29,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     _log(f"train {len(data)} images, val {len(val)}")
     for decoder in args.decoders:
         name = f"depthnet_{args.preset}" + ("" if decoder == "lwa" else f"_{decoder}")
-        cfg = TrainConfig(name=name, preset=args.preset, decoder=decoder, max_steps=args.steps,
+        cfg = TrainConfig(preset=args.preset, decoder=decoder, max_steps=args.steps,
                           time_budget_s=args.minutes * 60, seed=args.seed, threads=args.threads,
-                          batch_size=args.batch)
+                          batch_size=args.batch, lr=args.lr,
+                          init_from=str(run / f"{name}.pt") if args.resume else None,
+                          warmup=0.0 if args.resume else 0.05,
+                          name=name + ("_ft" if args.resume else ""))
         _log(f"training {name}: {cfg.model_dump()}")
         _, rec = train(cfg, data, run, val=val, log=_log)
         _log(f"done {name}: {rec['steps']} steps in {float(rec['wall_s']):.0f}s")  # type: ignore[arg-type]
@@ -59,6 +62,10 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--batch", type=int, default=8)
     t.add_argument("--threads", type=int, default=2)
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--lr", type=float, default=2e-3)
+    t.add_argument("--resume", action="store_true",
+                   help="continue from RUN_DIR/<name>.pt (new cosine schedule, no warm-up); "
+                        "writes <name>_ft.pt")
     t.set_defaults(func=cmd_train)
     e = sub.add_parser("eval", help="Table II on the test sets -> docs/depth.md")
     e.add_argument("--run-dir", default=str(DEFAULT_RUN_DIR))

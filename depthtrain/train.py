@@ -19,7 +19,7 @@ import torch
 from pydantic import BaseModel, ConfigDict, Field
 from torch.utils.data import DataLoader
 
-from avoidance.depthnet.checkpoint import save_checkpoint
+from avoidance.depthnet.checkpoint import load_checkpoint, save_checkpoint
 from avoidance.depthnet.loss import silog_loss
 from avoidance.depthnet.model import DepthNet, preset_config
 from depthtrain.data import DepthSet, TorchDepthSet
@@ -43,6 +43,8 @@ class TrainConfig(BaseModel):
     threads: int = Field(default=2, gt=0, description="torch CPU threads")
     device: str = "auto"
     log_every: int = Field(default=25, gt=0)
+    init_from: str | None = Field(default=None, description="checkpoint to continue from")
+    warmup: float = Field(default=0.05, ge=0, lt=1)
 
 
 def pick_device(name: str) -> torch.device:
@@ -67,7 +69,14 @@ def train(
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     device = pick_device(cfg.device)
-    model = DepthNet(preset_config(cfg.preset, cfg.decoder)).to(device)
+    model = DepthNet(preset_config(cfg.preset, cfg.decoder))
+    steps_before = 0
+    if cfg.init_from is not None:
+        model, init_meta = load_checkpoint(cfg.init_from)
+        if model.cfg != preset_config(cfg.preset, cfg.decoder):
+            raise TrainConfigError(f"{cfg.init_from}: its architecture is not {cfg.preset}/{cfg.decoder}")
+        steps_before = int(init_meta.get("steps", 0))
+    model = model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     ds = TorchDepthSet(data, augment=True, seed=cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -85,7 +94,7 @@ def train(
         for rgb, depth in loader:
             progress = max(step / cfg.max_steps, (time.perf_counter() - t0) / cfg.time_budget_s)
             for g in opt.param_groups:
-                g["lr"] = lr_at(progress, cfg.lr)
+                g["lr"] = lr_at(progress, cfg.lr, cfg.warmup)
             rgb, depth = rgb.to(device), depth.to(device)
             loss = silog_loss(model(rgb), depth)
             opt.zero_grad(set_to_none=True)
@@ -113,14 +122,14 @@ def train(
         val_losses.append((step, evaluate_loss(model, val, device)))
     model.eval()
     record: dict[str, object] = {
-        "config": cfg.model_dump(), "steps": step, "wall_s": wall_s, "device": str(device),
+        "config": cfg.model_dump(), "steps": step, "steps_before": steps_before, "wall_s": wall_s, "device": str(device),
         "train_pairs": len(data), "train_width": int(w), "train_height": int(h),
         "loss": losses, "val_loss": val_losses, "train_style": data.style,
     }
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        meta = {"train_width": int(w), "train_height": int(h), "steps": step,
+        meta = {"train_width": int(w), "train_height": int(h), "steps": steps_before + step,
                 "wall_s": round(wall_s, 1), "train_pairs": len(data), "train_style": data.style,
                 "seed": cfg.seed}
         save_checkpoint(out / f"{cfg.name}.pt", model.cpu(), meta)

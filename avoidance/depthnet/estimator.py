@@ -12,7 +12,7 @@ the network at the input resolution instead.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -87,8 +87,8 @@ class CnnDepthEstimator:
 
     def estimate(
         self,
-        rgb: dict[int, NDArray[np.uint8]],
-        depth: dict[int, NDArray[np.float32]] | None = None,
+        rgb: Mapping[int, NDArray[np.uint8]],
+        depth: Mapping[int, NDArray[np.float32]] | None = None,
     ) -> dict[int, NDArray[np.float32]]:
         """The stack's MonoDepthEstimator shape: camera id -> depth; ``depth`` is ignored."""
         ids = sorted(rgb)
