@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import hashlib
 import math
+from typing import Any
 
 import numpy as np
-from conftest import Factory
 from pymavlink.dialects.v20 import common as M
 
 from hil.autopilot.tlog import read_tlog
+
+# The make_ap fixture (conftest.py): factory(seed=..., key=..., **config) -> (Autopilot, LockstepClient).
+Factory = Any
 
 
 def _fly(make_ap: Factory, seed: int, tmp_path, tag: str) -> tuple[str, list[bytes]]:

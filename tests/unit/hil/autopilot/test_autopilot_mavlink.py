@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
-from conftest import Factory
 from pymavlink.dialects.v20 import common as mavlink
 
 from hil.autopilot.modes import encode_custom_mode
 from hil.autopilot.telemetry import param_wire_value
+
+# The make_ap fixture (conftest.py): factory(seed=..., key=..., **config) -> (Autopilot, LockstepClient).
+Factory = Any
 
 M = mavlink
 ARM = M.MAV_CMD_COMPONENT_ARM_DISARM
