@@ -11,6 +11,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from avoidance import __version__
+from avoidance.config import OracleConfig, StackConfig
 from avoidance.errors import AvoidanceError, ConfigError, ExitCode
 
 
@@ -32,7 +34,44 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mono", choices=("oracle", "cnn"), default=None, help="mono-depth source (overrides the config)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random thing in the stack")
     p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    p.add_argument("--altitude", type=_altitude, default=None, metavar="M",
+                   help="flight (and take-off) altitude above home in metres (overrides avoid.altitude_m)")
+    p.add_argument("--baseline", choices=("straight",), default=None,
+                   help="baseline instead of avoidance: 'straight' flies the same mission straight at "
+                   "V_max toward the goal and ignores depth (the 'no avoidance' baseline)")
+    p.add_argument("--oracle-perfect", action="store_true",
+                   help="oracle depth without distortion or noise and no refinement (the controller's upper bound)")
+    p.add_argument("--version", action="version", version=__version__, help="print the stack version and exit")
     return p
+
+
+def _altitude(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"--altitude expects metres, got '{text}'") from exc
+    if not (v > 0.0 and v < 1e4):
+        raise argparse.ArgumentTypeError(f"--altitude must be a positive number of metres, got {text}")
+    return v
+
+
+def apply_overrides(cfg: StackConfig, args: argparse.Namespace) -> StackConfig:
+    """The command line's overrides of the config (--mono, --altitude, --oracle-perfect)."""
+    if args.mono is not None:
+        cfg = cfg.model_copy(update={"mono": cfg.mono.model_copy(update={"estimator": args.mono})})
+    if args.altitude is not None:
+        cfg = cfg.model_copy(update={"avoid": cfg.avoid.model_copy(update={"altitude_m": float(args.altitude)})})
+    if args.oracle_perfect:
+        if cfg.mono.estimator != "oracle":
+            raise ConfigError(f"--oracle-perfect needs the oracle mono source, not '{cfg.mono.estimator}'")
+        perfect = OracleConfig(scale=1.0, offset_m=0.0, noise_rel=0.0, outlier_fraction=0.0)
+        cfg = cfg.model_copy(
+            update={
+                "mono": cfg.mono.model_copy(update={"oracle": perfect}),
+                "refine": cfg.refine.model_copy(update={"enabled": False, "initial_scale": 1.0, "initial_offset_m": 0.0}),
+            }
+        )
+    return cfg
 
 
 def run(argv: Sequence[str] | None = None) -> int:
@@ -48,9 +87,7 @@ def run(argv: Sequence[str] | None = None) -> int:
         from avoidance.mavlink_client import OffboardClient
         from avoidance.mono import make_estimator
 
-        cfg = load_config(args.config)
-        if args.mono is not None:
-            cfg = cfg.model_copy(update={"mono": cfg.mono.model_copy(update={"estimator": args.mono})})
+        cfg = apply_overrides(load_config(args.config), args)
         calib_path = args.calibration or cfg.calibration
         if calib_path is None:
             raise ConfigError("no rig calibration: pass --calibration PATH or set 'calibration' in the config")
@@ -58,7 +95,11 @@ def run(argv: Sequence[str] | None = None) -> int:
         mono = make_estimator(cfg.mono, seed=args.seed)
         client = OffboardClient(args.mavlink, cfg.mavlink)
         source = open_source(args.camera)
-        app = StackApp(cfg, calib, source, client, mono, args.goal)
+        app = StackApp(cfg, calib, source, client, mono, args.goal, baseline=args.baseline)
+        log.info(
+            "avoidance-stack %s: altitude %.2f m, mono %s%s%s", __version__, cfg.avoid.altitude_m, cfg.mono.estimator,
+            " (perfect)" if args.oracle_perfect else "", f", baseline {args.baseline}" if args.baseline else "",
+        )
         result = app.run()
         log.info("mission complete: %d frame sets, %d answered", result.frames, result.answered)
         return int(ExitCode.OK)

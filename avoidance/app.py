@@ -62,7 +62,11 @@ class StackApp:
         client: OffboardClient,
         mono: MonoDepthEstimator,
         goal_ne_m: tuple[float, float],
+        baseline: str | None = None,
     ) -> None:
+        if baseline not in (None, "straight"):
+            raise ValueError(f"baseline '{baseline}': expected None or 'straight'")
+        self.baseline = baseline
         self.cfg = cfg
         self.source = source
         self.client = client
@@ -99,9 +103,17 @@ class StackApp:
                 f"no good frame from the cameras within {self.cfg.mavlink.camera_startup_timeout_s} s"
             )
 
-    def _hold_yaw(self) -> float:
-        if self.client.ap.yaws:
-            return self.client.ap.yaws[-1][1]
+    def _hold_yaw(self, capture_ms: int | None = None) -> float:
+        """The autopilot's yaw at or before ``capture_ms`` (never one from the future);
+        the newest when no time is given; else the last commanded heading."""
+        yaws = self.client.ap.yaws
+        if capture_ms is None:
+            if yaws:
+                return yaws[-1][1]
+        else:
+            y = next((yaw for (ms, yaw) in reversed(yaws) if ms <= capture_ms), None)
+            if y is not None:
+                return y
         return self.pipeline.heading.psi_prev or 0.0
 
     # ------------------------------------------------------------------ main loop
@@ -132,7 +144,7 @@ class StackApp:
         if (now_ms * 1_000_000 - self._last_frame_ns) > self.cfg.health.dropout_timeout_s * 1e9:
             self.client.heartbeat_due(now_ms * 1_000_000, critical=True)
             if now_ms != self._critical_sent_ms:
-                self.client.setpoint(now_ms, 0.0, 0.0, 0.0, self._hold_yaw())
+                self.client.setpoint(now_ms, 0.0, 0.0, 0.0, self._hold_yaw(now_ms))
                 self._critical_sent_ms = now_ms
 
     def _on_frame(self, fs: FrameSet) -> bool:
@@ -189,7 +201,14 @@ class StackApp:
             else:
                 return False
         if self.phase is Phase.WARMUP:
-            self.client.setpoint(ms, 0.0, 0.0, 0.0, self._hold_yaw())
+            _pose, yaw = self.client.pose_at(ms)
+            if good and self.baseline is None:
+                # feed the refinement while hovering, so s and t have converged when FLY starts
+                rgb = {c: im.data for c, im in good.items()}
+                depth = {c: fs.depth[c].data for c in good if c in fs.depth}
+                alt = -_pose.position_ned_m[2] if _pose is not None else None
+                self.pipeline.perceive(rgb, depth or None, t_ns, alt)
+            self.client.setpoint(ms, 0.0, 0.0, 0.0, yaw if yaw is not None else self._hold_yaw(ms))
             if t_ns - self._t_phase_ns >= mcfg.offboard_warmup_s * 1e9:
                 res = self.client.set_offboard()
                 if res != mavlink.MAV_RESULT_ACCEPTED:
@@ -217,11 +236,16 @@ class StackApp:
                 raise OffboardLostError(f"autopilot left OFFBOARD (custom_mode {ap.custom_mode:#x})")
         pose, yaw = self.client.pose_at(ms)
         position = pose.position_ned_m if pose is not None else (0.0, 0.0, -self.cfg.avoid.altitude_m)
-        yaw_rad = yaw if yaw is not None else self._hold_yaw()
+        yaw_rad = yaw if yaw is not None else self._hold_yaw(ms)
         tele: dict[str, float] = {}
         if critical:
             sp = Setpoint(0.0, 0.0, 0.0, yaw_rad, 0.0, 1.0, False)
             tele = {"p_coll": 1.0, "v_d": 0.0, "psi_t": yaw_rad}
+        elif self.baseline == "straight":
+            # the "no avoidance" baseline: same mission and controller, depth ignored
+            # (δ = 0, p_coll = 0: V_max toward the goal, altitude held)
+            sp = self.pipeline.heading.step(0.0, 0.0, 0.0, position, yaw_rad, self.goal, t_ns)
+            tele = {"p_coll": sp.p_coll, "v_d": sp.v_d_mps, "psi_t": sp.yaw_rad, "delta_h": 0.0, "delta_v": 0.0}
         elif good:
             rgb = {c: im.data for c, im in good.items()}
             depth = {c: fs.depth[c].data for c in good if c in fs.depth}

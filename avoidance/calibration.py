@@ -205,3 +205,13 @@ def body_bearings(cam: CameraCalibration, width: int, height: int) -> tuple[F32,
     u = np.arctan2(-left, fwd)
     v = np.arctan2(-up, np.hypot(fwd, left))
     return u.astype(np.float32), v.astype(np.float32)
+
+
+def body_drop_per_depth(cam: CameraCalibration, width: int, height: int) -> F32:
+    """Per pixel: how far below the camera (body frame, m) a point lies per metre of z-depth.
+
+    A pixel's point is ``z·ray`` (unit-z ray); its body-frame down component is
+    ``−z·(R_body_camera·ray)_up``. Used to tell the ground from obstacles (attitude ignored).
+    """
+    rays = pixel_rays(cam, width, height) @ cam.R_body_camera.T  # FLU
+    return (-rays[..., 2]).astype(np.float32)

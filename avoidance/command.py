@@ -8,6 +8,10 @@ Conventions (one angle frame, the body frame, then NED for headings):
   superpixel contributes ``−sgn(u)·D·W_h`` (gap 3: eq. 4 has no sign). The paper's fusion
   δ_t = δ_hr − δ_hl of two unsigned per-image values becomes δ_t = δ_h,left + δ_h,right of
   signed ones, clipped to [−1, 1]; ``max_steer_deg`` turns it into an angle.
+* Normalised signed mass (our choice): x = k·Σ(−sgn(u)·D·W_h)/S_n clipped to [−1, 1], with
+  k = ``steer_mass_gain``. Σ D·W/S_n is the weighted FRACTION of the image that is near; a
+  tree trunk 3 m ahead covers only ~10 % of one camera, so without a gain (k = 1) the
+  steering is a few degrees and comes too late. Eq. (6) is then applied to x.
 * Vertical δ_v ∈ [−1, 1]: **positive climbs**; near mass below (v > 0) gives δ_v > 0.
 * D (gap 4): ``D = e^(min(0, d_c − d))·N·S_n/(H·W)`` — the exponential is clamped at 1 so
   that a superpixel nearer than d_c counts fully but never more. Then φ ≤ S_n.
@@ -75,11 +79,19 @@ def superpixel_set(
     u_rad: NDArray[np.floating],
     v_rad: NDArray[np.floating],
     max_depth_m: float,
+    drop_per_depth: NDArray[np.floating] | None = None,
+    max_drop_m: float | None = None,
 ) -> SuperpixelSet:
     """Per-superpixel representative depth and mean bearings on the labels' grid.
 
     Representative depth = the superpixel's mean depth (NaN/invalid count as ``max_depth_m``);
     maps at another resolution are sampled onto the labels' grid.
+
+    Ground (our choice, docs/stack.md "ground"): with ``drop_per_depth`` (metres below the
+    camera per metre of z-depth, per pixel) and ``max_drop_m`` (camera height above the
+    ground minus a margin), a superpixel whose mean point lies more than ``max_drop_m``
+    below the camera is the ground, not an obstacle: its depth counts as ``max_depth_m``
+    (D ≈ 0). It still counts in S_n, so the normalisation does not depend on the altitude.
     """
     from avoidance.superpixels import to_grid
 
@@ -93,7 +105,12 @@ def superpixel_set(
     sv = np.bincount(lab, weights=to_grid(v_rad, shape).ravel().astype(np.float64), minlength=n_labels)
     has = cnt > 0
     c = cnt[has]
-    return SuperpixelSet(sd[has] / c, c, su[has] / c, sv[has] / c, int(labels.size))
+    depth = sd[has] / c
+    if drop_per_depth is not None and max_drop_m is not None and math.isfinite(max_drop_m):
+        k = to_grid(drop_per_depth, shape).ravel().astype(np.float64)
+        drop = np.bincount(lab, weights=d.ravel() * k, minlength=n_labels)[has] / c
+        depth = np.where(drop > max_drop_m, max_depth_m, depth)
+    return SuperpixelSet(depth, c, su[has] / c, sv[has] / c, int(labels.size))
 
 
 def image_command(sp: SuperpixelSet, cfg: AvoidConfig, hfov_rad: float, vfov_rad: float) -> ImageCommand:
@@ -108,8 +125,9 @@ def image_command(sp: SuperpixelSet, cfg: AvoidConfig, hfov_rad: float, vfov_rad
     w_v = np.exp(-((sp.v_rad / vfov_rad) ** 2))
     phi_h = float(np.sum(big_d * w_h))
     phi_v = float(np.sum(big_d * w_v))
-    x_h = float(np.clip(-np.sum(np.sign(sp.u_rad) * big_d * w_h) / s_n, -1.0, 1.0))
-    x_v = float(np.clip(np.sum(np.sign(sp.v_rad) * big_d * w_v) / s_n, -1.0, 1.0))
+    k = cfg.steer_mass_gain
+    x_h = float(np.clip(-k * np.sum(np.sign(sp.u_rad) * big_d * w_h) / s_n, -1.0, 1.0))
+    x_v = float(np.clip(k * np.sum(np.sign(sp.v_rad) * big_d * w_v) / s_n, -1.0, 1.0))
     delta_coll = min(1.0, max(0.0, (phi_h + phi_v) / (2.0 * s_n)))
     p_coll = min(1.0, delta_coll * math.exp((delta_coll * cfg.g_c) ** 2))
     return ImageCommand(_shape(x_h, cfg.g_a), _shape(x_v, cfg.g_a), p_coll, phi_h, phi_v, s_n)

@@ -53,6 +53,9 @@ class StereoConfig(_Strict):
         default=2.0, gt=0.0, le=4.0, description="rectified focal / camera focal (fights SGBM pixel locking)"
     )
     rect_vscale: float = Field(default=0.5, gt=0.0, le=4.0, description="vertical focal of the strip / camera's")
+    min_texture: float = Field(
+        default=0.0, ge=0.0, description="mean |grey gradient| per px over the window below which stereo is dropped"
+    )
 
     @model_validator(mode="after")
     def _odd_block(self) -> StereoConfig:
@@ -72,12 +75,14 @@ class SuperpixelConfig(_Strict):
 class RefineConfig(_Strict):
     """Eq. (3) and the update rule."""
 
+    enabled: bool = Field(default=True, description="false: s, t stay at their initial values (perfect oracle)")
     min_points: int = Field(default=8, ge=2, description="update threshold n (reliable superpixels)")
     time_constant_s: float = Field(default=0.3, ge=0.0, description="first-order filter on s, t")
     min_coverage: float = Field(default=0.4, gt=0.0, le=1.0, description="valid stereo pixel fraction")
     max_rel_spread: float = Field(default=0.05, gt=0.0, description="std/mean of stereo depth in a superpixel")
     outlier_rel: float = Field(default=0.5, gt=0.0, description="mono/stereo disagreement rejection")
     max_depth_m: float = Field(default=10.0, gt=0.0, description="stereo points beyond are not used")
+    min_r2: float = Field(default=0.0, ge=0.0, le=1.0, description="skip the update when the fit's R^2 is lower")
     scale_bounds: tuple[float, float] = (1e-3, 1e3)
     offset_bounds_m: tuple[float, float] = (-100.0, 100.0)
     initial_scale: float = 1.0
@@ -91,6 +96,9 @@ class AvoidConfig(_Strict):
     g_a: float = Field(default=1.5, gt=0.0, description="steering shaping gain of eq. (6)")
     g_c: float = Field(default=1.0, ge=0.0, description="collision gain of Algorithm 1")
     v_max_mps: float = Field(default=2.0, gt=0.0)
+    steer_mass_gain: float = Field(
+        default=1.0, gt=0.0, description="gain on the normalised signed near mass before eq. (6) (docs/stack.md)"
+    )
     max_steer_deg: float = Field(default=60.0, gt=0.0, le=180.0, description="|delta| = 1 means this")
     vz_max_mps: float = Field(default=0.8, ge=0.0, description="vertical speed at |delta_v| = 1")
     altitude_m: float = Field(default=2.5, gt=0.0, description="flight and take-off altitude above home")
@@ -102,6 +110,9 @@ class AvoidConfig(_Strict):
     small_angle_deg: float = Field(default=10.0, gt=0.0, description="get-weight: below -> w = 0.5")
     full_weight_deg: float = Field(default=20.0, gt=0.0, description="get-weight: w = |delta|/this")
     max_depth_m: float = Field(default=50.0, gt=0.0, description="invalid depth counts as this")
+    ground_margin_m: float = Field(
+        default=0.0, ge=0.0, description="superpixels lower than this above the ground are the ground (0: off)"
+    )
 
 
 class HealthConfig(_Strict):

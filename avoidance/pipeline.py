@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from avoidance.calibration import LEFT, RIGHT, RigCalibration, body_bearings
+from avoidance.calibration import LEFT, RIGHT, RigCalibration, body_bearings, body_drop_per_depth
 from avoidance.command import (
     HeadingController,
     ImageCommand,
@@ -71,6 +71,8 @@ class _Geometry:
         self.stereo = StereoDepth(calib, cfg.stereo)
         self.superpixels = Superpixels(cfg.superpixels, calib.image_width)
         self.bearings = {c: body_bearings(calib.camera(c), calib.image_width, calib.image_height) for c in (LEFT, RIGHT)}
+        self.drop = {c: body_drop_per_depth(calib.camera(c), calib.image_width, calib.image_height) for c in (LEFT, RIGHT)}
+        self.cam_up_m = {c: float(calib.camera(c).t_body_camera[2]) for c in (LEFT, RIGHT)}
         self.fov = {
             c: (math.radians(calib.camera(c).hfov_deg), math.radians(calib.camera(c).vfov_deg)) for c in (LEFT, RIGHT)
         }
@@ -91,7 +93,15 @@ class AvoidancePipeline:
             self._geo[key] = _Geometry(self.calib.scaled(width, height), self.cfg)
         return self._geo[key]
 
-    def perceive(self, rgb: Mapping[int, U8], depth: Mapping[int, np.ndarray] | None, t_ns: int) -> Perception:
+    def perceive(
+        self,
+        rgb: Mapping[int, U8],
+        depth: Mapping[int, np.ndarray] | None,
+        t_ns: int,
+        altitude_m: float | None = None,
+    ) -> Perception:
+        """Refined depth and per-image commands; ``altitude_m`` (body origin above the
+        ground) enables the ground rule (see ``superpixel_set``)."""
         if not rgb:
             return Perception({}, {}, {}, None, StageTimes())
         h, w = next(iter(rgb.values())).shape[:2]
@@ -100,13 +110,13 @@ class AvoidancePipeline:
         mono = {c: np.asarray(d, dtype=np.float32) for c, d in self.mono.estimate(rgb, depth).items()}
         t1 = time.perf_counter()
         stereo: dict[int, F32] = {}
-        if LEFT in rgb and RIGHT in rgb:
+        if LEFT in rgb and RIGHT in rgb and self.cfg.refine.enabled:
             stereo = geo.stereo.compute(rgb[LEFT], rgb[RIGHT])
         t2 = time.perf_counter()
         labels = {c: geo.superpixels.segment(rgb[c]) for c in rgb}
         t3 = time.perf_counter()
         update: UpdateResult | None = None
-        if stereo:
+        if stereo and self.cfg.refine.enabled:
             xs, ys = [], []
             for c in (LEFT, RIGHT):
                 lab, n = labels[c]
@@ -120,7 +130,10 @@ class AvoidancePipeline:
         for c in rgb:
             lab, n = labels[c]
             u, v = geo.bearings[c]
-            sp = superpixel_set(lab, n, refined[c], u, v, self.cfg.avoid.max_depth_m)
+            max_drop = None
+            if altitude_m is not None and math.isfinite(altitude_m) and self.cfg.avoid.ground_margin_m > 0:
+                max_drop = altitude_m + geo.cam_up_m[c] - self.cfg.avoid.ground_margin_m
+            sp = superpixel_set(lab, n, refined[c], u, v, self.cfg.avoid.max_depth_m, geo.drop[c], max_drop)
             cmds[c] = image_command(sp, self.cfg.avoid, *geo.fov[c])
         t5 = time.perf_counter()
         ms = 1000.0
@@ -136,7 +149,7 @@ class AvoidancePipeline:
         yaw_rad: float,
         goal_ne_m: tuple[float, float],
     ) -> StepResult:
-        per = self.perceive(rgb, depth, t_ns)
+        per = self.perceive(rgb, depth, t_ns, -position_ned_m[2])
         t0 = time.perf_counter()
         delta_t, delta_v, p_frame = fuse(per.commands)
         sp = self.heading.step(delta_t, delta_v, p_frame, position_ned_m, yaw_rad, goal_ne_m, t_ns)

@@ -19,6 +19,12 @@ Choices where the paper is open, each tested:
   stereo depth. (Raw mono is only defined up to an affine map, so it has to be mapped
   before it can be compared; Theil–Sen keeps the gate from being steered by the outliers
   it is meant to remove.)
+* Poor fits are skipped too (s, t held exactly): an OLS line whose R² on the inliers is
+  below ``min_r2``. At 160x120 the 10 cm baseline measures far things badly (a tree at
+  12 m or the white sky comes out at 6-9 m) and the near points often span little depth,
+  so a frame's points can be nearly uncorrelated; OLS then returns s → 0, t → mean depth
+  (every depth "6 m"), which blinds the avoidance. Such a frame carries no scale
+  information, so it must not move the filter.
 * First-order filter with time constant τ on capture time:
   ``x ← x + (1 − e^(−Δt/τ))·(x_new − x)``; the first accepted update initialises it.
 """
@@ -68,6 +74,13 @@ def ols_fit(x: F64, y: F64) -> tuple[float, float] | None:
     return s, t
 
 
+def _r_squared(x: F64, y: F64) -> float:
+    """Coefficient of determination of the OLS line (0 when undefined)."""
+    with np.errstate(all="ignore"):
+        c = np.corrcoef(x, y)[0, 1]
+    return float(c * c) if math.isfinite(float(c)) else 0.0
+
+
 class ScaleOffsetFilter:
     """State (s, t) of eq. (3) with the update-skip rule and the first-order filter."""
 
@@ -107,6 +120,9 @@ class ScaleOffsetFilter:
         if fit is None:
             return self._skip(n, n_in, "degenerate denominator")
         s, t = fit
+        r2 = _r_squared(xi, yi)
+        if r2 < self.cfg.min_r2:
+            return self._skip(n, n_in, f"poor fit: R^2={r2:.2f} < {self.cfg.min_r2}")
         (smin, smax), (tmin, tmax) = self.cfg.scale_bounds, self.cfg.offset_bounds_m
         if not (smin <= s <= smax and tmin <= t <= tmax):
             return self._skip(n, n_in, f"fit s={s:.3g}, t={t:.3g} outside bounds")

@@ -167,7 +167,20 @@ class StereoDepth:
         gl, gr = self.rectify(left_rgb, right_rgb)
         d = self._sgbm.compute(gl, gr).astype(np.float32) / 16.0
         d[d < self.cfg.min_disparity_px] = 0.0
+        if self.cfg.min_texture > 0.0:
+            d[self.texture(gl) < self.cfg.min_texture] = 0.0
         return d
+
+    def texture(self, grey: U8) -> F32:
+        """Mean |horizontal gradient| (grey levels per strip pixel) over the matching window.
+
+        The paper drops stereo "in a poor-texture area" (§III-B): SGBM still returns a
+        disparity on a uniform sky or wall, a smooth one (so it passes the superpixel
+        spread test) and a wrong one, which drags the regression toward s → 0.
+        """
+        gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
+        k = self.cfg.block_size + 2
+        return np.asarray(cv2.blur(np.abs(gx), (k, k)), dtype=np.float32) / 4.0
 
     def _right_view(self, disp: F32) -> F32:
         h, w = disp.shape
