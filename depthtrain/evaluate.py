@@ -78,6 +78,7 @@ def evaluate_set(
     """Per-image mean metrics over a set of pairs; estimator None -> median baseline."""
     mono_m: list[DepthMetrics] = []
     ref_m: list[DepthMetrics] = []
+    ideal_m: list[DepthMetrics] = []
     refiner = StackRefiner(rig) if refine and estimator is not None else None
     pairs = sorted(set(data.pair.tolist()))
     for p in pairs:
@@ -101,9 +102,14 @@ def evaluate_set(
             for pr, g in zip((rl, rr), gts, strict=True):
                 if np.any((g > 0) & (g <= MAX_DEPTH_M)):
                     ref_m.append(depth_metrics(pr, g, max_depth_m=MAX_DEPTH_M))
+            il, ir = refiner.refine_pair_ideal((gts[0], gts[1]), (preds[0], preds[1]), seed=int(p))
+            for pr, g in zip((il, ir), gts, strict=True):
+                if np.any((g > 0) & (g <= MAX_DEPTH_M)):
+                    ideal_m.append(depth_metrics(pr, g, max_depth_m=MAX_DEPTH_M))
     out: dict[str, object] = {"mono": mean_metrics(mono_m).as_dict(), "images": len(mono_m)}
     if refiner is not None:
         out["refined"] = mean_metrics(ref_m).as_dict()
+        out["ideal_points"] = mean_metrics(ideal_m).as_dict()
         out["refine_updated_pairs"] = refiner.n_updated
         out["refine_skipped_pairs"] = refiner.n_skipped
     return out
@@ -206,10 +212,20 @@ def render_markdown(rep: dict[str, object]) -> str:
         "flies in, never seen in training. The median baseline is each image's own "
         "ground-truth median (an oracle scale).",
         "",
+        "Model (avoidance/depthnet/model.py): ConvNeXt V2 encoder (4x4/4 stem, GRN blocks, "
+        "dims 24-48-96-192, depths 2-2-4-2), PPM head on the stride-32 features, three "
+        "up-sampling steps with 1x1 skip projections and a decoder layer each (LWA: dw7x7, "
+        "dw3x3, pw1x1, sigmoid gate; or the 3x3-conv layer), scaling block (sigmoid-normalised "
+        "depth x per-image scale regressed from pooled features). Both rows below were trained "
+        "on the same data, seed and number of steps.",
+        "",
         "\"With refinement\" = the stack's refinement (avoidance.pipeline: SGBM on the overlap "
         "strip, SLICO superpixels, reliable points, 50 % rule, OLS s/t) with a fresh state per "
         "pair. At 320x240 the network runs at its training resolution (160x120) and its depth is "
-        "up-sampled; stereo runs at 320x240.",
+        "up-sampled; stereo runs at 320x240. \"Ideal overlap points\" replaces the stereo by "
+        "200 ground-truth points (3 % noise) drawn from the stereo overlap of the pair and fits "
+        "d = s·d̂ + t by OLS: the best any refinement from the overlap could do with this mono "
+        "depth (it separates stereo errors from errors of the mono depth's shape).",
         "",
     ]
     for res_name, res in tables.items():
@@ -217,11 +233,12 @@ def render_markdown(rep: dict[str, object]) -> str:
         head = "| Model | " + " | ".join(
             f"{SPLIT_TITLES[s]} δ1 | AbsRel | RMSE (m)" for s in splits) + " |"
         sep = "|" + "---|" * (1 + 3 * len(splits))
-        for kind in ("mono", "refined"):
-            lines += [f"## {res_name}, {'mono only' if kind == 'mono' else 'with refinement'}",
-                      "", head, sep]
+        titles = {"mono": "mono only", "refined": "with the stack's refinement",
+                  "ideal_points": "LS scale/offset fit to ideal overlap points (refinement upper bound)"}
+        for kind in ("mono", "refined", "ideal_points"):
+            lines += [f"## {res_name}, {titles[kind]}", "", head, sep]
             for name in res[splits[0]]:
-                if kind == "refined" and name == "median":
+                if kind != "mono" and name == "median":
                     continue
                 cells = [res[s][name][kind] for s in splits]
                 lines.append(_row(names.get(name, name), cells))

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from avoidance.calibration import RigCalibration
 from avoidance.config import StackConfig
 from avoidance.pipeline import AvoidancePipeline
-from avoidance.refine import ScaleOffsetFilter
+from avoidance.refine import ScaleOffsetFilter, ols_fit
 from depthtrain.scenes import RigGeometry
 
 F32 = NDArray[np.float32]
@@ -66,3 +66,27 @@ class StackRefiner:
         else:
             self.n_skipped += 1
         return per.refined_m[0], per.refined_m[1]
+
+    def refine_pair_ideal(
+        self, gt: tuple[F32, F32], mono: tuple[F32, F32], seed: int, n_points: int = 200,
+        noise_rel: float = 0.03, max_depth_m: float = 30.0,
+    ) -> tuple[F32, F32]:
+        """Upper bound of the refinement: OLS d = s d^ + t on ``n_points`` ground-truth points
+        (3 % noise) drawn from the stereo overlap of both cameras, as if stereo were perfect.
+        Tells apart errors of the stereo points from errors of the mono depth's shape."""
+        h, w = gt[0].shape
+        masks = self.pipeline._geometry(w, h).stereo.overlap_mask
+        rng = np.random.default_rng(seed)
+        xs, ys = [], []
+        for c in (0, 1):
+            ok = masks[c] & (gt[c] > 0) & (gt[c] < max_depth_m) & np.isfinite(mono[c])
+            idx = np.flatnonzero(ok)
+            if idx.size:
+                pick = rng.choice(idx, size=min(n_points // 2, idx.size), replace=False)
+                xs.append(mono[c].ravel()[pick].astype(np.float64))
+                ys.append(gt[c].ravel()[pick] * (1 + noise_rel * rng.standard_normal(pick.size)))
+        fit = ols_fit(np.concatenate(xs), np.concatenate(ys)) if xs else None
+        if fit is None:
+            return mono
+        s, t = fit
+        return ((s * mono[0] + t).astype(np.float32), (s * mono[1] + t).astype(np.float32))
