@@ -45,7 +45,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from depthtrain.evaluate import run_evaluation
 
     report = run_evaluation(Path(args.run_dir), Path(args.weights) if args.weights else None,
-                            Path(args.doc) if args.doc else None, log=_log, threads=args.threads)
+                            Path(args.doc) if args.doc else None, log=_log, threads=args.threads,
+                            conv_weights=Path(args.conv_weights) if args.conv_weights else None)
     print(json.dumps(report, indent=1))
     return 0
 
@@ -72,6 +73,8 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--weights", default=None, help="default: the shipped weights")
     e.add_argument("--doc", default=str(REPO / "docs" / "depth.md"))
     e.add_argument("--threads", type=int, default=2)
+    e.add_argument("--conv-weights", default=None,
+                   help="3x3-conv-decoder checkpoint (default RUN_DIR/depthnet_small_conv.pt)")
     e.set_defaults(func=cmd_eval)
     args = ap.parse_args(argv)
     return int(args.func(args))

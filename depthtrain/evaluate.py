@@ -131,19 +131,20 @@ def time_pair_ms(est: CnnDepthEstimator, width: int, height: int, reps: int = 30
 
 def run_evaluation(
     run_dir: Path, weights: Path | None, doc: Path | None, log: Callable[[str], None] = print,
-    threads: int = 2, harness: bool = True,
+    threads: int = 2, harness: bool = True, conv_weights: Path | None = None,
 ) -> dict[str, object]:
     """Everything in docs/depth.md; ``harness`` False leaves out the vehicle/-rendered set."""
     torch.set_num_threads(threads)
     weights = weights or default_weights_path()
-    conv_w = run_dir / "depthnet_small_conv.pt"
+    conv_w = conv_weights or run_dir / "depthnet_small_conv.pt"
     models: dict[str, CnnDepthEstimator | None] = {"ours": CnnDepthEstimator(weights)}
     if conv_w.is_file():
         models["conv3x3"] = CnnDepthEstimator(conv_w)
     else:
         log(f"no 3x3-conv-decoder checkpoint at {conv_w}: that row is left out")
     models["median"] = None
-    report: dict[str, object] = {"weights": str(weights), "max_depth_m": MAX_DEPTH_M,
+    report: dict[str, object] = {"weights": str(weights), "conv_weights": str(conv_w),
+                                 "max_depth_m": MAX_DEPTH_M,
                                  "meta": models["ours"].meta if models["ours"] else {}}
     tables: dict[str, object] = {}
     for w, h in ((160, 120), (320, 240)):
