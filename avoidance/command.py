@@ -12,6 +12,9 @@ Conventions (one angle frame, the body frame, then NED for headings):
   k = ``steer_mass_gain``. Σ D·W/S_n is the weighted FRACTION of the image that is near; a
   tree trunk 3 m ahead covers only ~10 % of one camera, so without a gain (k = 1) the
   steering is a few degrees and comes too late. Eq. (6) is then applied to x.
+* Weights W = exp(−(u/(c·HFOV))²), exp(−(v/(c·VFOV))²) with c = ``weight_fov_scale``
+  (1 = the paper). Over our ±80° rig the paper's W only falls to 0.4 at the edges, so a
+  tree beside the path brakes almost as hard as one ahead; c < 1 focuses on the path.
 * Vertical δ_v ∈ [−1, 1]: **positive climbs**; near mass below (v > 0) gives δ_v > 0.
 * D (gap 4): ``D = e^(min(0, d_c − d))·N·S_n/(H·W)`` — the exponential is clamped at 1 so
   that a superpixel nearer than d_c counts fully but never more. Then φ ≤ S_n.
@@ -23,6 +26,10 @@ Conventions (one angle frame, the body frame, then NED for headings):
   (ψ_g + w_time·wrap(ψ_avoid − ψ_g)), and smoothed on the circle
   (ψ ← ψ + 0.3·wrap(target − ψ)); t_now is the capture time of the frame.
   t_c starts at the first frame's capture time.
+* Blocked (our choice): while the smoothed p_coll ≥ ``blocked_p_coll`` the weight is 1 and
+  t_c is now, as for a large avoidance angle. Otherwise a vehicle stopped (v_d ≈ 0) in front
+  of a symmetric pocket of trees, where δ_t < ``small_angle_deg``, sits in the equilibrium
+  ψ − ψ_g = w·δ/(1 − w) of the blend and never leaves.
 """
 
 from __future__ import annotations
@@ -121,8 +128,9 @@ def image_command(sp: SuperpixelSet, cfg: AvoidConfig, hfov_rad: float, vfov_rad
     d = np.where(np.isfinite(sp.depth_m), sp.depth_m, cfg.max_depth_m)
     area = sp.n_pixels * s_n / float(sp.image_pixels)
     big_d = np.exp(np.minimum(0.0, cfg.d_c_m - d)) * area
-    w_h = np.exp(-((sp.u_rad / hfov_rad) ** 2))
-    w_v = np.exp(-((sp.v_rad / vfov_rad) ** 2))
+    c = cfg.weight_fov_scale
+    w_h = np.exp(-((sp.u_rad / (c * hfov_rad)) ** 2))
+    w_v = np.exp(-((sp.v_rad / (c * vfov_rad)) ** 2))
     phi_h = float(np.sum(big_d * w_h))
     phi_v = float(np.sum(big_d * w_v))
     k = cfg.steer_mass_gain
@@ -200,6 +208,11 @@ class HeadingController:
             psi_g = math.atan2(goal_ne_m[1] - e, goal_ne_m[0] - n)
             delta_rad = math.radians(cfg.max_steer_deg) * delta_t
             w = self.get_weight(math.degrees(delta_rad), t_ns)
+            if p >= cfg.blocked_p_coll:
+                # blocked (our choice, docs/stack.md): the avoidance holds the heading on its
+                # own, as get-weight does for a large angle, so the goal cannot pull the
+                # stopped vehicle back into the obstacle (a stuck equilibrium otherwise)
+                w, self.t_c_ns = 1.0, t_ns
             w_time = math.exp(-cfg.w_time_decay_per_s * max(0.0, (t_ns - self.t_c_ns) * 1e-9)) * w
             psi_avoid = wrap_pi(yaw_rad + delta_rad)
             target = wrap_pi(psi_g + w_time * wrap_pi(psi_avoid - psi_g))

@@ -96,6 +96,9 @@ class AvoidConfig(_Strict):
     g_a: float = Field(default=1.5, gt=0.0, description="steering shaping gain of eq. (6)")
     g_c: float = Field(default=1.0, ge=0.0, description="collision gain of Algorithm 1")
     v_max_mps: float = Field(default=2.0, gt=0.0)
+    weight_fov_scale: float = Field(
+        default=1.0, gt=0.0, le=4.0, description="W = exp(-(u/(scale*HFOV))^2): 1 = the paper's weights"
+    )
     steer_mass_gain: float = Field(
         default=1.0, gt=0.0, description="gain on the normalised signed near mass before eq. (6) (docs/stack.md)"
     )
@@ -107,6 +110,9 @@ class AvoidConfig(_Strict):
     p_coll_keep: float = Field(default=0.7, ge=0.0, lt=1.0, description="Algorithm 1's 0.7")
     heading_keep: float = Field(default=0.7, ge=0.0, lt=1.0, description="Algorithm 1's 0.7")
     w_time_decay_per_s: float = Field(default=0.05, ge=0.0, description="Algorithm 1's 0.05")
+    blocked_p_coll: float = Field(
+        default=1.01, gt=0.0, description="smoothed p_coll from which the avoidance alone steers (> 1: off)"
+    )
     small_angle_deg: float = Field(default=10.0, gt=0.0, description="get-weight: below -> w = 0.5")
     full_weight_deg: float = Field(default=20.0, gt=0.0, description="get-weight: w = |delta|/this")
     max_depth_m: float = Field(default=50.0, gt=0.0, description="invalid depth counts as this")
