@@ -11,13 +11,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from avoidance.command import HeadingController, SuperpixelSet, fuse, image_command, wrap_pi
-from avoidance.config import AvoidConfig, RefineConfig
+from avoidance.config import AvoidConfig, RefineConfig, load_config
 from avoidance.refine import ScaleOffsetFilter
 
 pytestmark = pytest.mark.property
 FAST = settings(max_examples=60, deadline=None)
 CFG = RefineConfig()
 AV = AvoidConfig()
+# the class defaults, the shipped (tuned) config, and every optional knob on
+AVS = [AV, load_config().avoid, AvoidConfig(blocked_p_coll=0.5, weight_fov_scale=0.5, steer_mass_gain=4.0, g_c=6.0)]
 
 floats_any = st.floats(allow_nan=True, allow_infinity=True, width=64)
 
@@ -75,11 +77,12 @@ def test_update_skip_holds_exactly_below_threshold(n: int, seed: int) -> None:
     st.lists(st.tuples(st.floats(-1, 1), st.floats(0, 1), st.floats(-math.pi, math.pi)), min_size=1, max_size=30),
     st.floats(-math.pi, math.pi),
     st.tuples(st.floats(-50, 50), st.floats(-50, 50)),
+    st.sampled_from(AVS),
 )
 def test_heading_smoothing_bounded_wrap_safe_and_ranges(
-    steps: list[tuple[float, float, float]], yaw0: float, goal: tuple[float, float]
+    steps: list[tuple[float, float, float]], yaw0: float, goal: tuple[float, float], av: AvoidConfig
 ) -> None:
-    hc = HeadingController(AV)
+    hc = HeadingController(av)
     yaw = yaw0
     for k, (delta, p, _) in enumerate(steps):
         prev = hc.psi_prev if hc.psi_prev is not None else wrap_pi(yaw)
@@ -88,7 +91,7 @@ def test_heading_smoothing_bounded_wrap_safe_and_ranges(
         if not sp.at_goal:
             assert step <= 0.3 * abs(wrap_pi(hc.last_target - prev)) + 1e-9
         assert -math.pi <= sp.yaw_rad < math.pi
-        assert 0.0 <= sp.p_coll <= 1.0 and 0.0 <= sp.v_d_mps <= AV.v_max_mps
+        assert 0.0 <= sp.p_coll <= 1.0 and 0.0 <= sp.v_d_mps <= av.v_max_mps
         yaw = sp.yaw_rad
 
 
@@ -112,12 +115,14 @@ def _set(items: list[tuple[float, float, float, float]]) -> SuperpixelSet:
 
 
 @FAST
-@given(sp_strategy, sp_strategy)
-def test_mirror_symmetry(left: list[tuple[float, float, float, float]], right: list[tuple[float, float, float, float]]) -> None:
+@given(sp_strategy, sp_strategy, st.sampled_from(AVS))
+def test_mirror_symmetry(
+    left: list[tuple[float, float, float, float]], right: list[tuple[float, float, float, float]], av: AvoidConfig
+) -> None:
     sl, sr = _set(left), _set(right)
-    cmd = {0: image_command(sl, AV, 1.43, 1.1), 1: image_command(sr, AV, 1.43, 1.1)}
+    cmd = {0: image_command(sl, av, 1.43, 1.1), 1: image_command(sr, av, 1.43, 1.1)}
     # mirrored scene: the right camera sees the mirrored left image and vice versa
-    mir = {0: image_command(sr.mirrored(), AV, 1.43, 1.1), 1: image_command(sl.mirrored(), AV, 1.43, 1.1)}
+    mir = {0: image_command(sr.mirrored(), av, 1.43, 1.1), 1: image_command(sl.mirrored(), av, 1.43, 1.1)}
     d, dv, p = fuse(cmd)
     md, mdv, mp = fuse(mir)
     assert md == pytest.approx(-d, abs=1e-9)
@@ -126,14 +131,16 @@ def test_mirror_symmetry(left: list[tuple[float, float, float, float]], right: l
 
 
 @FAST
-@given(sp_strategy, st.integers(0, 39), st.floats(0.0, 1.0))
-def test_nearer_obstacle_never_lowers_p_coll(items: list[tuple[float, float, float, float]], idx: int, frac: float) -> None:
+@given(sp_strategy, st.integers(0, 39), st.floats(0.0, 1.0), st.sampled_from(AVS))
+def test_nearer_obstacle_never_lowers_p_coll(
+    items: list[tuple[float, float, float, float]], idx: int, frac: float, av: AvoidConfig
+) -> None:
     base = _set(items)
     i = idx % len(items)
     nearer = list(items)
     d, n, u, v = nearer[i]
     nearer[i] = (d * frac, n, u, v)
-    p0 = image_command(base, AV, 1.43, 1.1).p_coll
-    p1 = image_command(_set(nearer), AV, 1.43, 1.1).p_coll
+    p0 = image_command(base, av, 1.43, 1.1).p_coll
+    p1 = image_command(_set(nearer), av, 1.43, 1.1).p_coll
     assert p1 >= p0 - 1e-12
     assert 0.0 <= p1 <= 1.0
