@@ -80,6 +80,7 @@ class StackApp:
         self._start_wall = time.monotonic()
         self._cameras_up = False
         self._last_sp: Setpoint | None = None
+        self._last_good_sp: Setpoint | None = None  # the last command computed from a good image
         self._offboard_seen = False
         self._not_offboard_since: int | None = None
         self._last_frame_ns = 0
@@ -251,6 +252,7 @@ class StackApp:
             depth = {c: fs.depth[c].data for c in good if c in fs.depth}
             r = self.pipeline.step(rgb, depth or None, t_ns, position, yaw_rad, self.goal)
             sp = r.setpoint
+            self._last_good_sp = sp
             f = self.pipeline.filter
             tele = {
                 "p_coll": sp.p_coll,
@@ -261,8 +263,14 @@ class StackApp:
                 "scale_s": f.scale,
                 "offset_t": f.offset_m,
             }
-        elif self._last_sp is not None:
-            sp = self._last_sp  # both cameras bad, still inside the dropout timeout: hold
+        elif self._last_good_sp is not None:
+            # both cameras bad, still inside the dropout timeout: brake linearly from the last
+            # good command to zero at the timeout (blind flight ends by the time it turns critical)
+            lasts = [c.last_good_ns for c in self.health.cams.values() if c.last_good_ns is not None]
+            since_s = (t_ns - max(lasts)) * 1e-9 if lasts else math.inf
+            k = max(0.0, 1.0 - since_s / self.cfg.health.dropout_timeout_s)
+            last = self._last_good_sp
+            sp = Setpoint(k * last.vn_mps, k * last.ve_mps, k * last.vd_mps, last.yaw_rad, k * last.v_d_mps, last.p_coll, False)
         else:
             sp = Setpoint(0.0, 0.0, 0.0, yaw_rad, 0.0, 0.0, False)
         self.client.setpoint(ms, sp.vn_mps, sp.ve_mps, sp.vd_mps, sp.yaw_rad)

@@ -205,6 +205,10 @@ class HeadingController:
         alt_err = cfg.altitude_m - (-dn)
         if dist > cfg.goal_threshold_m:
             v_d = cfg.v_max_mps * (1.0 - p)
+            if cfg.arrival_gain_per_s > 0:
+                # arrival (our addition, docs/stack.md): the heading is smoothed, so at full speed
+                # the vehicle can circle a goal it never quite points at; braking near it cannot.
+                v_d = min(v_d, cfg.arrival_gain_per_s * dist)
             psi_g = math.atan2(goal_ne_m[1] - e, goal_ne_m[0] - n)
             delta_rad = math.radians(cfg.max_steer_deg) * delta_t
             w = self.get_weight(math.degrees(delta_rad), t_ns)

@@ -98,4 +98,4 @@ class FrameHealthMonitor:
         """Both cameras without a good image for longer than the dropout timeout."""
         lasts = [c.last_good_ns for c in self.cams.values() if c.last_good_ns is not None]
         ref = max(lasts) if lasts else (self.start_ns if self.start_ns is not None else now_ns)
-        return (now_ns - ref) > self.cfg.dropout_timeout_s * 1e9
+        return (now_ns - ref) >= self.cfg.dropout_timeout_s * 1e9

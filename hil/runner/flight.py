@@ -185,6 +185,8 @@ class Flight:
             self.opt.mono or self.sc.stack.mono,
             "--seed",
             str(self.seed),
+            "--altitude",
+            f"{self.sc.flight_altitude_m:.3f}",
         ]
         if self.sc.stack.config:
             argv += ["--config", self.sc.stack.config]
