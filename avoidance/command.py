@@ -227,4 +227,9 @@ class HeadingController:
             v_d, psi, at_goal = 0.0, self.psi_prev, True
         self.psi_prev = psi
         vz_up = float(np.clip(cfg.altitude_gain * alt_err + delta_v * cfg.vz_max_mps, -cfg.vz_max_mps, cfg.vz_max_mps))
-        return Setpoint(v_d * math.cos(psi), v_d * math.sin(psi), -vz_up, psi, v_d, p, at_goal)
+        course = psi
+        if not at_goal and dist < cfg.arrival_radius_m:
+            # terminal phase (our addition, docs/stack.md): Algorithm 1 flies along the smoothed
+            # heading, which orbits a goal surrounded by trees; near it, fly at the goal itself
+            course = math.atan2(goal_ne_m[1] - e, goal_ne_m[0] - n)
+        return Setpoint(v_d * math.cos(course), v_d * math.sin(course), -vz_up, psi, v_d, p, at_goal)

@@ -107,6 +107,9 @@ class AvoidConfig(_Strict):
     altitude_m: float = Field(default=2.5, gt=0.0, description="flight and take-off altitude above home")
     altitude_gain: float = Field(default=0.8, ge=0.0, description="1/s, altitude hold")
     goal_threshold_m: float = Field(default=1.0, gt=0.0)
+    arrival_radius_m: float = Field(
+        default=0.0, ge=0.0, description="nearer the goal than this, fly toward it, not along the heading (0: off)"
+    )
     arrival_gain_per_s: float = Field(
         default=0.0, ge=0.0, description="v_d <= this x distance to the goal (arrival; 0: off, docs/stack.md)"
     )

@@ -119,6 +119,13 @@ class ScaleOffsetFilter:
         fit = ols_fit(xi, yi)
         if fit is None:
             return self._skip(n, n_in, "degenerate denominator")
+        # one re-selection with the OLS fit itself (the preliminary Theil-Sen line can let
+        # a few outliers in where the stereo depth is small); keep it only if enough remain
+        inl2 = np.abs(fit[0] * x + fit[1] - y) <= self.cfg.outlier_rel * y
+        if int(inl2.sum()) >= self.cfg.min_points and not np.array_equal(inl2, inl):
+            fit2 = ols_fit(x[inl2], y[inl2])
+            if fit2 is not None:
+                fit, xi, yi, n_in = fit2, x[inl2], y[inl2], int(inl2.sum())
         s, t = fit
         r2 = _r_squared(xi, yi)
         if r2 < self.cfg.min_r2:

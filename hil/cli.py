@@ -101,14 +101,11 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--calibration", type=Path, default=None, help="rig calibration (default: rig.yaml beside the bag)")
     rp.set_defaults(func=_cmd_replay)
 
-    try:
-        from hil.autopilot import serve
-    except ImportError:  # pragma: no cover - the autopilot is part of the distribution
-        serve = None  # type: ignore[assignment]
-    if serve is not None:
-        sv = sub.add_parser("serve", help="simulation + autopilot alone, paced to the wall clock, for MAVLink tools")
-        serve.add_arguments(sv)
-        sv.set_defaults(func=serve.run)
+    from hil.autopilot import serve
+
+    sv = sub.add_parser("serve", help="simulation + autopilot alone, paced to the wall clock, for MAVLink tools")
+    serve.add_arguments(sv)
+    sv.set_defaults(func=serve.run)
 
     for mod_name in ("hil.campaign.cli", "hil.acceptance.cli"):
         try:

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from avoidance.command import HeadingController, SuperpixelSet, fuse, image_command, wrap_pi
@@ -41,6 +41,9 @@ def test_filter_stays_finite_and_bounded_for_any_input(pts: list[tuple[float, fl
 @given(
     st.floats(0.3, 5.0), st.floats(-2.0, 2.0), st.integers(0, 2**31), st.floats(0.0, 0.3)
 )
+# found by hypothesis: the preliminary Theil-Sen line let outliers into the last frame's fit
+# (s off by 7 %); fixed by re-selecting the inliers with the OLS fit (avoidance/refine.py)
+@example(s=0.4375, t=-1.75, seed=100, outlier_frac=0.298828125)
 def test_filter_converges_under_noise_and_outliers(s: float, t: float, seed: int, outlier_frac: float) -> None:
     rng = np.random.default_rng(seed)
     f = ScaleOffsetFilter(CFG)
