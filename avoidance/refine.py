@@ -107,11 +107,20 @@ class ScaleOffsetFilter:
             return self._skip(n, 0, f"n={n} < threshold {self.cfg.min_points}")
         if float(np.ptp(x)) <= 1e-9 * float(np.max(np.abs(x))):
             return self._skip(n, 0, "degenerate: mono depths all equal")
-        with np.errstate(all="ignore"):
-            s0, t0, _lo, _hi = theilslopes(y, x)
-        if not (math.isfinite(s0) and math.isfinite(t0)) or s0 <= 0:
-            return self._skip(n, 0, "no robust preliminary fit")
-        inl = np.abs(s0 * x + t0 - y) <= self.cfg.outlier_rel * y
+        inl = None
+        if self.initialised:
+            # a filter has a prior: the points that agree with the current s, t (the paper's
+            # 50 % rule, with the refined mono depth) start the fit; Theil-Sen breaks down
+            # near 29 % outliers, the prior does not
+            prior = np.abs(self.scale * x + self.offset_m - y) <= self.cfg.outlier_rel * y
+            if int(prior.sum()) >= self.cfg.min_points:
+                inl = prior
+        if inl is None:
+            with np.errstate(all="ignore"):
+                s0, t0, _lo, _hi = theilslopes(y, x)
+            if not (math.isfinite(s0) and math.isfinite(t0)) or s0 <= 0:
+                return self._skip(n, 0, "no robust preliminary fit")
+            inl = np.abs(s0 * x + t0 - y) <= self.cfg.outlier_rel * y
         xi, yi = x[inl], y[inl]
         n_in = int(xi.size)
         if n_in < self.cfg.min_points:
@@ -119,13 +128,16 @@ class ScaleOffsetFilter:
         fit = ols_fit(xi, yi)
         if fit is None:
             return self._skip(n, n_in, "degenerate denominator")
-        # one re-selection with the OLS fit itself (the preliminary Theil-Sen line can let
+        # re-selection with the OLS fit itself (up to 3 times) (the preliminary Theil-Sen line can let
         # a few outliers in where the stereo depth is small); keep it only if enough remain
-        inl2 = np.abs(fit[0] * x + fit[1] - y) <= self.cfg.outlier_rel * y
-        if int(inl2.sum()) >= self.cfg.min_points and not np.array_equal(inl2, inl):
+        for _ in range(3):
+            inl2 = np.abs(fit[0] * x + fit[1] - y) <= self.cfg.outlier_rel * y
+            if int(inl2.sum()) < self.cfg.min_points or np.array_equal(inl2, inl):
+                break
             fit2 = ols_fit(x[inl2], y[inl2])
-            if fit2 is not None:
-                fit, xi, yi, n_in = fit2, x[inl2], y[inl2], int(inl2.sum())
+            if fit2 is None:
+                break
+            fit, inl, xi, yi, n_in = fit2, inl2, x[inl2], y[inl2], int(inl2.sum())
         s, t = fit
         r2 = _r_squared(xi, yi)
         if r2 < self.cfg.min_r2:

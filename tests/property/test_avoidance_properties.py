@@ -42,8 +42,10 @@ def test_filter_stays_finite_and_bounded_for_any_input(pts: list[tuple[float, fl
     st.floats(0.3, 5.0), st.floats(-2.0, 2.0), st.integers(0, 2**31), st.floats(0.0, 0.3)
 )
 # found by hypothesis: the preliminary Theil-Sen line let outliers into the last frame's fit
-# (s off by 7 %); fixed by re-selecting the inliers with the OLS fit (avoidance/refine.py)
+# (s off by 7-9 %, Theil-Sen breaks down near 29 % outliers); fixed by starting from the
+# points that agree with the filter's current s, t and re-selecting with the OLS fit (avoidance/refine.py)
 @example(s=0.4375, t=-1.75, seed=100, outlier_frac=0.298828125)
+@example(s=0.5, t=-1.75, seed=200, outlier_frac=0.298828125)
 def test_filter_converges_under_noise_and_outliers(s: float, t: float, seed: int, outlier_frac: float) -> None:
     rng = np.random.default_rng(seed)
     f = ScaleOffsetFilter(CFG)
