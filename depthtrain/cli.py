@@ -8,7 +8,9 @@ import sys
 import time
 from pathlib import Path
 
-from depthtrain.data import DepthSet
+import numpy as np
+
+from depthtrain.data import DepthSet, concat
 from depthtrain.generate import GenConfig, generate_all
 from depthtrain.train import TrainConfig, train
 
@@ -26,19 +28,60 @@ def cmd_train(args: argparse.Namespace) -> int:
     paths = generate_all(gen, run / "data", log=_log)
     data = DepthSet.load(paths["train"])
     val = DepthSet.load(paths["val"])
-    _log(f"train {len(data)} images, val {len(val)}")
+    suffix = ""
+    if args.data == "harness":
+        data, val = harness_training_data(run, data, args.harness_worlds, args.harness_poses,
+                                          args.procedural_fraction, args.seed)
+        suffix = "_harness"
+    _log(f"train {len(data)} images ({data.style}), val {len(val)} ({val.style})")
+    init_from = Path(args.init_from) if args.init_from else None
     for decoder in args.decoders:
         name = f"depthnet_{args.preset}" + ("" if decoder == "lwa" else f"_{decoder}")
+        if args.resume and init_from is None:
+            init_from = run / f"{name}.pt"
+        cont = init_from is not None
         cfg = TrainConfig(preset=args.preset, decoder=decoder, max_steps=args.steps,
                           time_budget_s=args.minutes * 60, seed=args.seed, threads=args.threads,
                           batch_size=args.batch, lr=args.lr,
-                          init_from=str(run / f"{name}.pt") if args.resume else None,
-                          warmup=0.0 if args.resume else 0.05,
-                          name=name + ("_ft" if args.resume else ""))
+                          init_from=str(init_from) if cont else None,
+                          warmup=0.0 if cont else 0.05,
+                          name=name + suffix + ("_ft" if cont else ""))
         _log(f"training {name}: {cfg.model_dump()}")
         _, rec = train(cfg, data, run, val=val, log=_log)
         _log(f"done {name}: {rec['steps']} steps in {float(rec['wall_s']):.0f}s")  # type: ignore[arg-type]
     return 0
+
+
+def harness_training_data(
+    run: Path, procedural: DepthSet, n_worlds: int, poses: int, procedural_fraction: float,
+    seed: int,
+) -> tuple[DepthSet, DepthSet]:
+    """Fine-tuning data: vehicle/ worlds (HARNESS_TRAIN_WORLDS, train seeds) through the vehicle's
+    rig at 160x120, plus a seeded ``procedural_fraction`` of the procedural training pairs (so the
+    network keeps what it learnt there); validation on separate harness world seeds."""
+    from depthtrain.harness_data import (
+        HARNESS_TRAIN_SEED0,
+        HARNESS_TRAIN_WORLDS,
+        HARNESS_VAL_SEED0,
+        cached_harness_set,
+        harness_train_seeds,
+    )
+
+    d = run / "data"
+    tr = cached_harness_set(d / f"train_harness_{n_worlds}x{poses}_160x120.npz", HARNESS_TRAIN_WORLDS,
+                            harness_train_seeds(n_worlds, HARNESS_TRAIN_SEED0), poses, "160x120",
+                            log=_log, seed=seed)
+    va = cached_harness_set(d / "val_harness_160x120.npz", HARNESS_TRAIN_WORLDS,
+                            harness_train_seeds(12, HARNESS_VAL_SEED0), 4, "160x120", log=_log,
+                            seed=seed)
+    harness = DepthSet.load(tr)
+    parts = [harness]
+    if procedural_fraction > 0:
+        pairs = np.unique(procedural.pair)
+        rng = np.random.default_rng([seed, 5])
+        keep = rng.choice(pairs, size=int(round(procedural_fraction * len(pairs))), replace=False)
+        parts.append(procedural.subset(np.nonzero(np.isin(procedural.pair, keep))[0]))
+    return concat(parts, "harness+procedural" if len(parts) > 1 else "harness"), DepthSet.load(va)
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
@@ -67,6 +110,15 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--resume", action="store_true",
                    help="continue from RUN_DIR/<name>.pt (new cosine schedule, no warm-up); "
                         "writes <name>_ft.pt")
+    t.add_argument("--init-from", default=None,
+                   help="continue from this checkpoint (e.g. the shipped weights); writes <name>_ft.pt")
+    t.add_argument("--data", default="procedural", choices=["procedural", "harness"],
+                   help="procedural: depthtrain's own scenes; harness: vehicle/ worlds rendered by "
+                        "the vehicle's rig (train seeds, disjoint from the harness test set) plus "
+                        "--procedural-fraction of the procedural pairs")
+    t.add_argument("--harness-worlds", type=int, default=240, help="harness training worlds")
+    t.add_argument("--harness-poses", type=int, default=5, help="captures per harness world")
+    t.add_argument("--procedural-fraction", type=float, default=0.5)
     t.set_defaults(func=cmd_train)
     e = sub.add_parser("eval", help="Table II on the test sets -> docs/depth.md")
     e.add_argument("--run-dir", default=str(DEFAULT_RUN_DIR))

@@ -36,29 +36,37 @@ from depthtrain.scenes import FAR_M, STYLES, RigGeometry
 MAX_DEPTH_M = FAR_M
 TEST_SPLITS = ("test_seen", "test_unseen_texture", "test_unseen_objects")
 HARNESS_SPLIT = "test_harness"
+HARNESS_UNSEEN_SPLIT = "test_harness_unseen"
 SPLIT_TITLES = {
     "test_seen": "Seen (forest, urban)",
     "test_unseen_texture": "Unseen textures + light",
     "test_unseen_objects": "Unseen objects + 110° FOV",
     HARNESS_SPLIT: "Harness worlds (vehicle/)",
+    HARNESS_UNSEEN_SPLIT: "Harness, unseen presets",
 }
 
 
-def harness_set(run_dir: Path, width: int, height: int, log: Callable[[str], None]) -> Path:
-    """Cached test set rendered by vehicle/ (see depthtrain.harness_data)."""
-    from depthtrain.harness_data import HARNESS_WORLDS, render_harness_set
+def harness_set(run_dir: Path, width: int, height: int, log: Callable[[str], None],
+                unseen: bool = False) -> Path:
+    """Cached test set rendered by vehicle/ (see depthtrain.harness_data): the four harness test
+    presets on the test seeds, or (``unseen``) the presets no weights were trained on."""
+    from depthtrain.harness_data import (
+        HARNESS_TEST_SEEDS,
+        HARNESS_UNSEEN_SEEDS,
+        HARNESS_UNSEEN_WORLDS,
+        HARNESS_WORLDS,
+        cached_harness_set,
+    )
 
-    path = run_dir / "data" / f"{HARNESS_SPLIT}_{width}x{height}.npz"
-    if not path.exists():
-        t0 = time.perf_counter()
-        ds = render_harness_set(HARNESS_WORLDS, list(range(50_000, 50_008)), 8, f"{width}x{height}")
-        ds.save(path)
-        log(f"{HARNESS_SPLIT}: {len(ds)} images in {time.perf_counter() - t0:.1f}s -> {path}")
-    return path
+    split = HARNESS_UNSEEN_SPLIT if unseen else HARNESS_SPLIT
+    worlds, seeds = ((HARNESS_UNSEEN_WORLDS, HARNESS_UNSEEN_SEEDS) if unseen
+                     else (HARNESS_WORLDS, HARNESS_TEST_SEEDS))
+    return cached_harness_set(run_dir / "data" / f"{split}_{width}x{height}.npz", worlds,
+                              list(seeds), 8, f"{width}x{height}", log=log)
 
 
 def refiner_rig(split: str, width: int, height: int, tmp: Path) -> RigGeometry | RigCalibration:
-    if split != HARNESS_SPLIT:
+    if split not in (HARNESS_SPLIT, HARNESS_UNSEEN_SPLIT):
         return rig_for_split(split, width, height)
     from depthtrain.harness_data import harness_calibration_yaml
 
@@ -143,15 +151,18 @@ def run_evaluation(
     else:
         log(f"no 3x3-conv-decoder checkpoint at {conv_w}: that row is left out")
     models["median"] = None
+    conv_est = models.get("conv3x3")
     report: dict[str, object] = {"weights": str(weights), "conv_weights": str(conv_w),
                                  "max_depth_m": MAX_DEPTH_M,
-                                 "meta": models["ours"].meta if models["ours"] else {}}
+                                 "meta": models["ours"].meta if models["ours"] else {},
+                                 "conv_meta": conv_est.meta if conv_est is not None else {}}
     tables: dict[str, object] = {}
     for w, h in ((160, 120), (320, 240)):
         gen = GenConfig(width=w, height=h)
         paths = generate_all(gen, run_dir / "data", log=log, only=TEST_SPLITS)
         if harness:
             paths[HARNESS_SPLIT] = harness_set(run_dir, w, h, log)
+            paths[HARNESS_UNSEEN_SPLIT] = harness_set(run_dir, w, h, log, unseen=True)
         res: dict[str, object] = {}
         for split in paths:
             data = DepthSet.load(paths[split])
@@ -209,16 +220,19 @@ def render_markdown(rep: dict[str, object]) -> str:
         "seen = the training styles on held-out worlds; unseen = new textures/palettes and light, "
         "or new obstacle families (spheres, thin walls, capsules) seen through the 110° flight "
         "rig; harness worlds = the vehicle/ package's world presets (forest_25, boxes, walls, "
-        "obstacles3d) rendered by its own StereoRig (sim preset) - the distribution the stack "
-        "flies in, never seen in training. The median baseline is each image's own "
+        "obstacles3d; world seeds 50000-50007) rendered by its own StereoRig (sim preset) - the "
+        "distribution the stack flies in; weights fine-tuned on harness data (`train_style` "
+        "harness+procedural) saw these presets on other world seeds (60000+), never these "
+        "worlds; harness unseen presets = walls_low_texture and moving (seeds 80000-80007), "
+        "never trained on by any weights here. The median baseline is each image's own "
         "ground-truth median (an oracle scale).",
         "",
         "Model (avoidance/depthnet/model.py): ConvNeXt V2 encoder (4x4/4 stem, GRN blocks, "
         "dims 24-48-96-192, depths 2-2-4-2), PPM head on the stride-32 features, three "
         "up-sampling steps with 1x1 skip projections and a decoder layer each (LWA: dw7x7, "
         "dw3x3, pw1x1, sigmoid gate; or the 3x3-conv layer), scaling block (sigmoid-normalised "
-        "depth x per-image scale regressed from pooled features). Both rows below were trained "
-        "on the same data, seed and number of steps.",
+        "depth x per-image scale regressed from pooled features). The 3x3-conv row's weights and "
+        f"data: {json.dumps(rep.get('conv_meta', {}))}.",
         "",
         "\"With refinement\" = the stack's refinement (avoidance.pipeline: SGBM on the overlap "
         "strip, SLICO superpixels, reliable points, 50 % rule, OLS s/t) with a fresh state per "

@@ -1,24 +1,68 @@
-"""Test pairs rendered by the harness's own vehicle/ package (worlds + StereoRig).
+"""(RGB, depth) pairs rendered by the harness's own vehicle/ package (worlds + StereoRig).
 
 The deployment distribution: the worlds the HIL scenarios fly in (``vehicle.worlds`` presets)
 seen through ``sim.rig`` (the ``sim`` preset: hfov 82 deg, yaw +-15 deg, baseline 0.10 m). The
 vehicle is placed kinematically (``Simulation.reset_pose``) at poses along the start->goal line
 at flight altitude with lateral wander and small pitch, skipping poses closer than 0.5 m to an
 obstacle. Sky pixels (the rig reports ``far_m``) are marked invalid (0).
+
+Splits (world seeds are disjoint, so no test world is ever trained on):
+
+* test (``HARNESS_WORLDS`` x ``HARNESS_TEST_SEEDS``): the harness test set of docs/depth.md;
+* train / val (``HARNESS_TRAIN_WORLDS`` x seeds from ``HARNESS_TRAIN_SEED0`` /
+  ``HARNESS_VAL_SEED0``): the fine-tuning data. The train presets include the four test presets
+  (new seeds) plus ``forest_100`` and a dense forest variant (``forest_25_dense``);
+* unseen (``HARNESS_UNSEEN_WORLDS`` x ``HARNESS_UNSEEN_SEEDS``): presets never trained on
+  (low-texture walls, moving obstacles at t = 0), to measure generalisation to new harness
+  styles after the fine-tuning.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pybullet as pb
 
 from depthtrain.data import DepthSet
+from depthtrain.errors import DatasetError
 
 HARNESS_WORLDS: tuple[str, ...] = ("forest_25", "boxes", "walls", "obstacles3d")
+HARNESS_TEST_SEEDS: tuple[int, ...] = tuple(range(50_000, 50_008))
+HARNESS_TRAIN_WORLDS: tuple[str, ...] = (
+    "forest_25", "forest_25_dense", "forest_100", "boxes", "walls", "obstacles3d")
+HARNESS_TRAIN_SEED0 = 60_000
+HARNESS_VAL_SEED0 = 70_000
+HARNESS_UNSEEN_WORLDS: tuple[str, ...] = ("walls_low_texture", "moving")
+HARNESS_UNSEEN_SEEDS: tuple[int, ...] = tuple(range(80_000, 80_008))
+
+# Variants of vehicle presets used only for training data (name -> preset, top-level overrides).
+_VARIANTS: dict[str, tuple[str, dict[str, object]]] = {
+    "forest_25_dense": ("forest_25", {"generator": {"kind": "forest", "density_per_100m2": 14.0}}),
+}
+
+
+def harness_world(name: str, seed: int) -> object:
+    """A vehicle/ world of a preset (or one of the training variants above) and seed."""
+    from vehicle.worlds import generate_world, world_preset
+
+    if name in _VARIANTS:
+        base, over = _VARIANTS[name]
+        return generate_world(world_preset(base, **over), seed)
+    return generate_world(name, seed)
+
+
+def harness_train_seeds(n_worlds: int, seed0: int = HARNESS_TRAIN_SEED0) -> list[int]:
+    """World seeds of a train / val split; disjoint from the test and unseen seeds."""
+    seeds = list(range(seed0, seed0 + n_worlds))
+    clash = set(seeds) & (set(HARNESS_TEST_SEEDS) | set(HARNESS_UNSEEN_SEEDS))
+    if clash:
+        raise DatasetError(f"harness train/val seeds {sorted(clash)} overlap the test seeds")
+    return seeds
 
 
 def render_harness_set(
@@ -27,13 +71,11 @@ def render_harness_set(
 ) -> DepthSet:
     from vehicle.rig import RigConfig
     from vehicle.sim import SimConfig, Simulation
-    from vehicle.worlds import generate_world
-
     cfg = SimConfig(rig=RigConfig(preset=rig_preset, resolution=resolution))  # type: ignore[arg-type]
     rgbs, depths, cams, pairs, wseeds = [], [], [], [], []
     pair = 0
     for k, ws in enumerate(seeds):
-        world = generate_world(worlds[k % len(worlds)], int(ws))
+        world: Any = harness_world(worlds[k % len(worlds)], int(ws))
         rng = np.random.default_rng([seed, int(ws), 11])
         with Simulation(cfg, world, seed=int(ws)) as sim:
             far = sim.rig.preset.far_m
@@ -73,4 +115,18 @@ def harness_calibration_yaml(resolution: str, path: Path, rig_preset: str = "sim
 
     preset, w, h = RigConfig(preset=rig_preset, resolution=resolution).resolve()  # type: ignore[arg-type]
     build_calibration(preset, w, h).to_yaml(path)
+    return path
+
+
+def cached_harness_set(
+    path: Path, worlds: Sequence[str], seeds: Sequence[int], poses_per_world: int,
+    resolution: str, log: Callable[[str], None] = print, seed: int = 0,
+) -> Path:
+    """Render (once) and cache a harness split as a DepthSet ``.npz`` at ``path``."""
+    if not path.exists():
+        t0 = time.perf_counter()
+        ds = render_harness_set(worlds, seeds, poses_per_world, resolution, seed=seed)
+        ds.save(path)
+        log(f"{path.name}: {len(ds)} images from {len(seeds)} worlds in "
+            f"{time.perf_counter() - t0:.1f}s")
     return path

@@ -1,0 +1,50 @@
+"""Harness (vehicle/-rendered) splits: disjoint seeds, deterministic rendering, cached sets."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from depthtrain.errors import DatasetError
+from depthtrain.harness_data import (
+    HARNESS_TEST_SEEDS,
+    HARNESS_TRAIN_SEED0,
+    HARNESS_TRAIN_WORLDS,
+    HARNESS_UNSEEN_SEEDS,
+    HARNESS_UNSEEN_WORLDS,
+    HARNESS_VAL_SEED0,
+    HARNESS_WORLDS,
+    cached_harness_set,
+    harness_train_seeds,
+    render_harness_set,
+)
+
+
+def test_train_val_seeds_disjoint_from_test() -> None:
+    train = set(harness_train_seeds(240, HARNESS_TRAIN_SEED0))
+    val = set(harness_train_seeds(12, HARNESS_VAL_SEED0))
+    held_out = set(HARNESS_TEST_SEEDS) | set(HARNESS_UNSEEN_SEEDS)
+    assert not train & val and not train & held_out and not val & held_out
+    assert not set(HARNESS_UNSEEN_WORLDS) & set(HARNESS_TRAIN_WORLDS)
+    assert set(HARNESS_WORLDS) <= set(HARNESS_TRAIN_WORLDS)
+
+
+def test_seed_clash_named() -> None:
+    with pytest.raises(DatasetError, match="overlap"):
+        harness_train_seeds(4, HARNESS_TEST_SEEDS[0])
+
+
+def test_render_dense_variant_deterministic(tmp_path: Path) -> None:
+    a = render_harness_set(["forest_25_dense"], [HARNESS_TRAIN_SEED0], 1, "160x120")
+    assert a.rgb.shape == (2, 120, 160, 3) and a.depth.dtype == np.float32
+    assert sorted(a.camera.tolist()) == [0, 1] and np.all(a.pair == 0)
+    valid = a.depth[a.depth > 0]
+    assert valid.size > 0 and float(valid.min()) > 0.1
+    p = cached_harness_set(tmp_path / "h.npz", ["forest_25_dense"], [HARNESS_TRAIN_SEED0], 1,
+                           "160x120", log=lambda _m: None)
+    from depthtrain.data import DepthSet
+
+    b = DepthSet.load(p)
+    assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.depth, b.depth)
