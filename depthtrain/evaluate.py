@@ -204,6 +204,15 @@ def _row(name: str, cells: list[dict[str, float]]) -> str:
     return "| " + " | ".join(parts) + " |"
 
 
+def _same_data_note(rep: dict[str, object]) -> str:
+    ours, conv = rep.get("meta", {}), rep.get("conv_meta", {})
+    assert isinstance(ours, dict) and isinstance(conv, dict)
+    if not conv or ours.get("train_style") == conv.get("train_style"):
+        return ""
+    return (f" - NOT the same training data as ours ({conv.get('train_style')} vs "
+            f"{ours.get('train_style')}): compare the two decoders on the procedural columns only")
+
+
 def render_markdown(rep: dict[str, object]) -> str:
     tables = rep["tables"]
     assert isinstance(tables, dict)
@@ -232,7 +241,7 @@ def render_markdown(rep: dict[str, object]) -> str:
         "up-sampling steps with 1x1 skip projections and a decoder layer each (LWA: dw7x7, "
         "dw3x3, pw1x1, sigmoid gate; or the 3x3-conv layer), scaling block (sigmoid-normalised "
         "depth x per-image scale regressed from pooled features). The 3x3-conv row's weights and "
-        f"data: {json.dumps(rep.get('conv_meta', {}))}.",
+        f"data: {json.dumps(rep.get('conv_meta', {}))}" + _same_data_note(rep) + ".",
         "",
         "\"With refinement\" = the stack's refinement (avoidance.pipeline: SGBM on the overlap "
         "strip, SLICO superpixels, reliable points, 50 % rule, OLS s/t) with a fresh state per "
