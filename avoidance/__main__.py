@@ -41,6 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "V_max toward the goal and ignores depth (the 'no avoidance' baseline)")
     p.add_argument("--oracle-perfect", action="store_true",
                    help="oracle depth without distortion or noise and no refinement (the controller's upper bound)")
+    p.add_argument("--weights", type=Path, default=None, metavar="PATH",
+                   help="CNN weights file (overrides the config; default: the shipped weights)")
     p.add_argument("--version", action="version", version=__version__, help="print the stack version and exit")
     return p
 
@@ -56,9 +58,13 @@ def _altitude(text: str) -> float:
 
 
 def apply_overrides(cfg: StackConfig, args: argparse.Namespace) -> StackConfig:
-    """The command line's overrides of the config (--mono, --altitude, --oracle-perfect)."""
+    """The command line's overrides of the config (--mono, --weights, --altitude, --oracle-perfect)."""
     if args.mono is not None:
         cfg = cfg.model_copy(update={"mono": cfg.mono.model_copy(update={"estimator": args.mono})})
+    if getattr(args, "weights", None) is not None:
+        if not Path(args.weights).is_file():
+            raise ConfigError(f"--weights {args.weights}: no such file")
+        cfg = cfg.model_copy(update={"mono": cfg.mono.model_copy(update={"weights": Path(args.weights)})})
     if args.altitude is not None:
         cfg = cfg.model_copy(update={"avoid": cfg.avoid.model_copy(update={"altitude_m": float(args.altitude)})})
     if args.oracle_perfect:

@@ -35,6 +35,10 @@ class OracleConfig(_Strict):
 class MonoConfig(_Strict):
     estimator: Literal["oracle", "cnn"] = "oracle"
     weights: Path | None = Field(default=None, description="CNN weights (None: the package default)")
+    cnn_threads: int = Field(
+        default=2, ge=1, le=64,
+        description="torch threads of the CNN, fixed so results do not depend on OMP_NUM_THREADS (determinism)",
+    )
     oracle: OracleConfig = OracleConfig()
 
 

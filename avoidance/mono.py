@@ -67,7 +67,16 @@ class CnnMonoDepth:
 
     name = "cnn"
 
-    def __init__(self, weights_path: Path | None = None) -> None:
+    def __init__(self, weights_path: Path | None = None, threads: int = 2) -> None:
+        try:
+            import torch
+
+            # the same number of threads everywhere: a different count changes the order of
+            # floating-point reductions, and so the depth and the flight (a Dask worker sets
+            # OMP_NUM_THREADS=1, a local worker does not)
+            torch.set_num_threads(threads)
+        except ImportError:
+            pass
         try:
             from avoidance.depthnet.estimator import CnnDepthEstimator  # type: ignore[import-not-found]
         except ImportError as exc:  # also covers a missing torch
@@ -92,5 +101,5 @@ def make_estimator(cfg: MonoConfig, seed: int = 0) -> MonoDepthEstimator:
     if cfg.estimator == "oracle":
         return OracleDepthEstimator(cfg.oracle, seed=seed)
     if cfg.estimator == "cnn":
-        return CnnMonoDepth(cfg.weights)
+        return CnnMonoDepth(cfg.weights, threads=cfg.cnn_threads)
     raise MonoDepthError(f"mono.estimator: unknown estimator '{cfg.estimator}' (expected oracle or cnn)")

@@ -40,7 +40,7 @@ class StackChoice(_Strict):
     the harness appends --mavlink, --camera, --calibration and --goal to it."""
 
     command: list[str] | None = None
-    mono: Literal["oracle", "cnn"] = "oracle"
+    mono: Literal["oracle", "cnn"] = "cnn"
     config: str | None = None
     extra_args: list[str] = Field(default_factory=list)
     kind: Literal["avoidance", "straight", "none"] = "avoidance"

@@ -89,7 +89,7 @@ def test_replay_of_a_recorded_flight_gives_the_recorded_commands(hil_fly, tmp_pa
 
     from hil.replay import run_replay
 
-    res = hil_fly("open_field", record_images=True, overrides={"duration_s": 12.0})
+    res = hil_fly("open_field", mono="oracle", record_images=True, overrides={"duration_s": 12.0})
     assert res.record.image_counts.get("left_rgb", 0) > 50
     assert res.record.image_counts.get("left_depth", 0) > 50  # oracle flights record depth for replay
     code = run_replay(res.out_dir, out=tmp_path / "replay", quiet=True)

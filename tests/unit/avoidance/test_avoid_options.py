@@ -64,7 +64,7 @@ def test_baseline_accepts_only_straight() -> None:
 
 
 def test_oracle_perfect_is_identity_depth_and_no_refinement() -> None:
-    cfg = apply_overrides(load_config(), _args("--oracle-perfect"))  # type: ignore[arg-type]
+    cfg = apply_overrides(load_config(), _args("--oracle-perfect", "--mono", "oracle"))  # type: ignore[arg-type]
     o = cfg.mono.oracle
     assert (o.scale, o.offset_m, o.noise_rel, o.outlier_fraction) == (1.0, 0.0, 0.0, 0.0)
     assert cfg.refine.enabled is False
@@ -82,7 +82,7 @@ def test_oracle_perfect_with_the_cnn_is_a_config_error() -> None:
 def test_refinement_disabled_skips_stereo_and_keeps_the_initial_map() -> None:
     from avoidance.pipeline import AvoidancePipeline
 
-    cfg = apply_overrides(load_config(), _args("--oracle-perfect"))  # type: ignore[arg-type]
+    cfg = apply_overrides(load_config(), _args("--oracle-perfect", "--mono", "oracle"))  # type: ignore[arg-type]
     rgb, depth = render(Scene(panels=[Panel(2.0, -0.5, 0.5, -1.0, 1.0)], far_wall_m=6.0, texture_seed=2), CALIB)
     pipe = AvoidancePipeline(CALIB, cfg, OracleDepthEstimator(cfg.mono.oracle))
     per = pipe.perceive(rgb, depth, 0)
@@ -213,3 +213,12 @@ def test_straight_baseline_flies_at_v_max_ignoring_depth(tmp_path: Path) -> None
     assert all(p == 0.0 for p in peer.log.named["p_coll"])
     assert all(d == 0.0 for d in peer.log.named["delta_h"])
     assert "baseline straight" in proc.stderr and "altitude 2.00 m" in proc.stderr
+
+
+def test_weights_option_sets_the_cnn_weights_and_names_a_missing_file(tmp_path) -> None:
+    w = tmp_path / "w.pt"
+    w.write_bytes(b"x")
+    cfg = apply_overrides(load_config(), _args("--weights", str(w)))  # type: ignore[arg-type]
+    assert cfg.mono.weights == w
+    with pytest.raises(ConfigError, match="nope.pt"):
+        apply_overrides(load_config(), _args("--weights", str(tmp_path / "nope.pt")))  # type: ignore[arg-type]
