@@ -31,6 +31,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from hil.errors import FrameTransportError, HilError, LockstepTimeout
 from hil.frames_server import ENC_DEPTH32F, ENC_RGB8, FrameServer, Image
 from hil.process import ManagedProcess
+from hil.runner.flight import free_udp_port
 
 PX4_MAIN_AUTO = 4
 PX4_MAIN_OFFBOARD = 6
@@ -137,12 +138,6 @@ class PlaybackAutopilot:
         self.sock.close()
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def run_replay(
     bag: Path,
     *,
@@ -188,7 +183,7 @@ def run_replay(
     from vehicle import frames as fr
 
     goal_ned = fr.enu_to_ned(goal - start)
-    stack_port = _free_udp_port()
+    stack_port = free_udp_port()
     if len(rec.t_ns):
         peer = PlaybackAutopilot(stack_port, rec.t_ns, rec.est_position_ned, rec.est_velocity_ned, rec.est_yaw_ned_rad)
     else:

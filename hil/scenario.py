@@ -156,17 +156,22 @@ def _format_world(source: Path | str, exc: ValidationError) -> str:
     return "\n".join(lines)
 
 
-def resolve_scenario_path(name_or_path: str | Path) -> Path:
+def resolve_named_yaml(name_or_path: str | Path, directory: Path, what: str, error: type[Exception]) -> Path:
+    """A YAML path as given, or ``directory/<name>.yaml``; the error lists the known names."""
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") or p.exists():
         if not p.exists():
-            raise ScenarioError(f"{p}: no such scenario file")
+            raise error(f"{p}: no such {what} file")
         return p
-    candidate = SCENARIO_DIR / f"{name_or_path}.yaml"
+    candidate = directory / f"{name_or_path}.yaml"
     if candidate.exists():
         return candidate
-    known = ", ".join(sorted(x.stem for x in SCENARIO_DIR.glob("*.yaml")))
-    raise ScenarioError(f"unknown scenario {name_or_path!r}; known: {known}")
+    known = ", ".join(sorted(x.stem for x in directory.glob("*.yaml")))
+    raise error(f"unknown {what} {name_or_path!r}; known: {known}")
+
+
+def resolve_scenario_path(name_or_path: str | Path) -> Path:
+    return resolve_named_yaml(name_or_path, SCENARIO_DIR, "scenario", ScenarioError)
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:

@@ -78,18 +78,11 @@ class AcceptanceProfile(_Strict):
 
 
 def resolve_profile_path(name_or_path: str | Path | None) -> Path:
-    if name_or_path is None:
-        name_or_path = DEFAULT_PROFILE
-    p = Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") or p.exists():
-        if not p.exists():
-            raise AcceptanceProfileError(f"{p}: no such acceptance profile")
-        return p
-    cand = PROFILE_DIR / f"{name_or_path}.yaml"
-    if cand.exists():
-        return cand
-    known = ", ".join(sorted(x.stem for x in PROFILE_DIR.glob("*.yaml")))
-    raise AcceptanceProfileError(f"unknown acceptance profile {name_or_path!r}; known: {known}")
+    from hil.scenario import resolve_named_yaml
+
+    return resolve_named_yaml(
+        DEFAULT_PROFILE if name_or_path is None else name_or_path, PROFILE_DIR, "acceptance profile", AcceptanceProfileError
+    )
 
 
 def load_profile(name_or_path: str | Path | None = None) -> AcceptanceProfile:

@@ -69,7 +69,7 @@ class FlightResult:
     world: Any = None
 
 
-def _free_udp_port() -> int:
+def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
@@ -151,7 +151,7 @@ class Flight:
             }
         )
         self.sim = Simulation(self.sim_config, self.world, seed=self.seed)
-        self.stack_port = _free_udp_port()
+        self.stack_port = free_udp_port()
         links = [LinkConfig(name="offboard", remote_port=self.stack_port, local_port=0)]
         params = {**HARNESS_AUTOPILOT_PARAMS, **self.sc.autopilot_params}
         self.ap = Autopilot(
