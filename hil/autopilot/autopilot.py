@@ -28,9 +28,11 @@ from hil.autopilot.commander import (
     SEV_CRITICAL,
     SEV_INFO,
     SEV_WARNING,
+    TEMPORARILY_REJECTED,
     UNSUPPORTED,
     Commander,
     Health,
+    TakeoffTarget,
 )
 from hil.autopilot.config import AutopilotConfig
 from hil.autopilot.control import (
@@ -45,7 +47,7 @@ from hil.autopilot.control import (
 from hil.autopilot.errors import LinkError, ParamError
 from hil.autopilot.estimator import Estimate, Estimator
 from hil.autopilot.link import UdpLink
-from hil.autopilot.modes import mode_from_ids
+from hil.autopilot.modes import SET_MODE_AUTO_SUBS, MainMode, mode_from_base_mode, mode_from_ids
 from hil.autopilot.params import SPEC_BY_NAME, Params
 from hil.autopilot.tlog import TlogWriter
 from vehicle import frames
@@ -131,6 +133,7 @@ class Autopilot:
         self.land_det = LandDetector()
         self.health = Health()
         self.motor_cmd = np.zeros(4)
+        self.rates_sp = np.zeros(3)
         self.thrust = 0.0
         self.yaw_sp = 0.0
         self._last_ctrl_ns: int | None = None
@@ -140,6 +143,11 @@ class Autopilot:
         self._hold_yaw = 0.0
         self._mode_seen = self.commander.mode
         self._rtl_phase = 0
+        self.sp_type: str | None = None  # navigator setpoint type: "takeoff", "land" or None
+        self._reposition: tuple[np.ndarray, float] | None = None  # DO_REPOSITION awaiting AUTO.LOITER
+        self.lockdown = False  # DO_FLIGHTTERMINATION param1 > 1.5: motors off
+        self.imu_frd: tuple[np.ndarray, np.ndarray] | None = None  # newest (accel, gyro) the EKF used
+        self.baro_alt_m = 0.0  # newest baro altitude above the origin the EKF used
         self.offboard_sp: Setpoint | None = None
         self.offboard_att: AttitudeSetpoint | None = None
         self.offboard_rates: np.ndarray | None = None
@@ -167,6 +175,7 @@ class Autopilot:
                 base = tm.ONBOARD_RATES_HZ if lc.mode == "onboard" else tm.NORMAL_RATES_HZ
                 rates = dict(base)
                 rates.update(config.stream_rates_hz)
+                rates.update(lc.stream_rates_hz)
                 self.schedules[lc.name] = tm.StreamSchedule(rates)
         except Exception:
             self.close()
@@ -189,6 +198,11 @@ class Autopilot:
     @property
     def estimate(self) -> Estimate:
         return self.est.out
+
+    @property
+    def att_sp(self) -> AttitudeSetpoint | None:
+        """The attitude setpoint the position controller gave last (None on the ground)."""
+        return self._att_sp
 
     @property
     def time_boot_ms(self) -> int:
@@ -231,6 +245,7 @@ class Autopilot:
             acc = self._apply_failure(UNIT_ACCEL, frames.flu_to_frd(s.accel_flu_mps2))
             gyr = self._apply_failure(UNIT_GYRO, frames.flu_to_frd(s.gyro_flu_radps))
             if acc is not None and gyr is not None:
+                self.imu_frd = (acc, gyr)
                 est.imu(t, acc, gyr)
                 imu_new = True
         g = sim.gps.sample()
@@ -245,6 +260,7 @@ class Autopilot:
         if b is not None:
             alt = self._apply_failure(UNIT_BARO, np.array([float(b.altitude_m) - self._origin_enu[2]]))
             if alt is not None:
+                self.baro_alt_m = float(alt[0])
                 est.baro(t, float(alt[0]))
         return imu_new
 
@@ -324,6 +340,7 @@ class Autopilot:
             self.yaw_sp = math.atan2(self._att_sp.R[1, 0], self._att_sp.R[0, 0])
         att_sp = self._att_sp
         rates_sp = self.att_ctl.update(est.R, att_sp, p, p["MPC_YAWRAUTO_MAX"])
+        self.rates_sp = rates_sp
         torque = self.rate_ctl.update(est.rates_frd, rates_sp, p, dt, self.land_det.landed)
         u = self.mixer.mix(torque, att_sp.thrust)
         if self.failures.get(UNIT_MOTOR, F_OK) == F_OFF:
@@ -332,7 +349,7 @@ class Autopilot:
                 u[:] = 0.0
             elif 1 <= inst <= 4:
                 u[inst - 1] = 0.0
-        if not np.all(np.isfinite(u)):
+        if not np.all(np.isfinite(u)) or self.lockdown:
             u = np.zeros(4)
         self.motor_cmd = u
         self.thrust = att_sp.thrust
@@ -358,9 +375,10 @@ class Autopilot:
             assert self.offboard_rates is not None
             lim = np.radians([p["MC_ROLLRATE_MAX"], p["MC_PITCHRATE_MAX"], p["MC_YAWRATE_MAX"]])
             rates_sp = np.clip(self.offboard_rates, -lim, lim)
+        self.rates_sp = rates_sp
         torque = self.rate_ctl.update(est.rates_frd, rates_sp, p, dt, self.land_det.landed)
         u = self.mixer.mix(torque, thrust)
-        self.motor_cmd = u if np.all(np.isfinite(u)) else np.zeros(4)
+        self.motor_cmd = u if np.all(np.isfinite(u)) and not self.lockdown else np.zeros(4)
         self.thrust = thrust
         was = self.land_det.landed
         self.land_det.update(t, True, thrust, self.hover_thrust, est, p, True)
@@ -387,6 +405,12 @@ class Autopilot:
         self._hold_pos = est.position_ned.copy()
         self._hold_yaw = est.yaw
         self._rtl_phase = 0
+        self.sp_type = None
+        if mode == "AUTO.LOITER" and self._reposition is not None:
+            self._hold_pos, ryaw = self._reposition
+            if math.isfinite(ryaw):
+                self._hold_yaw = ryaw
+        self._reposition = None
 
     def _hold(self) -> tuple[np.ndarray, float]:
         if self._hold_pos is None:
@@ -400,22 +424,28 @@ class Autopilot:
         est = self.est.out
         hold, hyaw = self._hold()
         sp = Setpoint(yaw=hyaw)
-        if mode in ("AUTO.LOITER", "POSCTL"):
+        self.sp_type = None
+        if mode == "AUTO.LOITER":
             sp.position = hold.copy()
             return sp, None
-        if mode == "ALTCTL":
-            sp.position = np.array([math.nan, math.nan, hold[2]])
-            return sp, None
         if mode == "AUTO.TAKEOFF":
+            self.sp_type = "takeoff"
             target_d = self._takeoff_target_d()
+            tko = self.commander.takeoff_target
+            if tko is not None and tko.xy is not None:
+                hold = np.array([tko.xy[0], tko.xy[1], hold[2]])
+            if tko is not None and math.isfinite(tko.yaw):
+                sp.yaw = tko.yaw
             sp.position = np.array([hold[0], hold[1], target_d])
             if abs(float(est.position_ned[2]) - target_d) < 0.2 and not self.land_det.landed:
                 self._emit(t, "Takeoff complete", SEV_INFO)
-                self.commander._set_mode(t, "AUTO.LOITER", "takeoff complete")
+                self.commander.set_mode_internal(t, "AUTO.LOITER", "takeoff complete")
                 self._on_mode_change("AUTO.LOITER")
                 self._hold_pos = np.array([hold[0], hold[1], target_d])
+                self._hold_yaw = sp.yaw
             return sp, p["MPC_TKO_SPEED"]
         if mode == "AUTO.LAND":
+            self.sp_type = "land"
             if self.health.local_position_ok:
                 sp.position = np.array([hold[0], hold[1], math.nan])
             sp.velocity = np.array([math.nan, math.nan, p["MPC_LAND_SPEED"]])
@@ -434,35 +464,64 @@ class Autopilot:
         return sp, None
 
     def _takeoff_target_d(self) -> float:
-        alt = self.commander.takeoff_alt_amsl
-        home_d = self.home_ned[2]
-        min_alt = self.cfg.home_alt_m - home_d + self.params["MIS_TAKEOFF_ALT"]
-        if alt is None or not math.isfinite(alt):
-            alt = min_alt
-        return self.cfg.home_alt_m - alt
+        tko = self.commander.takeoff_target
+        if tko is None:  # AUTO.TAKEOFF entered by DO_SET_MODE: MIS_TAKEOFF_ALT above where it started
+            tko = self.commander.takeoff_target = self._takeoff_plan(math.nan, math.nan, math.nan, math.nan)
+        return self.cfg.home_alt_m - tko.alt_amsl
+
+    def rtl_return_alt_amsl(self) -> float:
+        """PX4's return altitude (navigator/rtl.cpp, ``calculate_return_alt_from_cone_half_angle``).
+
+        Within NAV_ACC_RAD of home: home + 2 x distance.  Within RTL_MIN_DIST: the lower of
+        RTL_RETURN_ALT and the cone (distance / tan(RTL_CONE_ANG), the angle constrained to
+        [1, 89] deg), but at least home + 2 x NAV_ACC_RAD.  Further out: RTL_RETURN_ALT.
+        Never below the current altitude.
+        """
+        p = self.params
+        est = self.est.out
+        hn, he, hd = self.home_ned
+        home_amsl = self.cfg.home_alt_m - hd
+        cur_amsl = self.cfg.home_alt_m - float(est.position_ned[2])
+        dist = math.hypot(float(est.position_ned[0]) - hn, float(est.position_ned[1]) - he)
+        acc_rad = p["NAV_ACC_RAD"]
+        ret = home_amsl + p["RTL_RETURN_ALT"]
+        if dist <= acc_rad:
+            ret = home_amsl + 2.0 * dist
+        else:
+            if dist <= p["RTL_MIN_DIST"]:
+                cone = math.radians(min(max(p["RTL_CONE_ANG"], 1.0), 89.0))
+                ret = min(home_amsl + dist / math.tan(cone), ret)
+            ret = max(ret, home_amsl + 2.0 * acc_rad)
+        return max(ret, cur_amsl)
 
     def _rtl_setpoint(self, t: int, sp: Setpoint) -> Setpoint:
         est = self.est.out
-        hn, he, hd = self.home_ned
-        ret_d = min(float(est.position_ned[2]), hd - self.params["RTL_RETURN_ALT"])
+        hn, he, _hd = self.home_ned
         if self._rtl_phase == 0:
-            sp.position = np.array([est.position_ned[0], est.position_ned[1], ret_d])
-            self._hold_pos = sp.position.copy()
-            self._rtl_phase = 1
-        elif self._rtl_phase == 1:
-            assert self._hold_pos is not None
+            if self.land_det.landed:
+                # PX4 rtl.cpp on_activation: "For safety reasons don't go into RTL if landed."
+                self._rtl_phase = 4
+                self._hold_pos = est.position_ned.copy()
+            else:
+                ret_d = self.cfg.home_alt_m - self.rtl_return_alt_amsl()
+                self._hold_pos = np.array([est.position_ned[0], est.position_ned[1], ret_d])
+                self._rtl_phase = 1
+        assert self._hold_pos is not None
+        if self._rtl_phase == 1:
             sp.position = self._hold_pos.copy()
             if abs(float(est.position_ned[2]) - float(self._hold_pos[2])) < 0.5:
                 self._hold_pos = np.array([hn, he, float(self._hold_pos[2])])
                 self._rtl_phase = 2
         elif self._rtl_phase == 2:
-            assert self._hold_pos is not None
             sp.position = self._hold_pos.copy()
             if float(np.linalg.norm(est.position_ned[0:2] - np.array([hn, he]))) < 1.0:
                 self._rtl_phase = 3
-        else:
+        elif self._rtl_phase == 3:
+            self.sp_type = "land"
             sp.position = np.array([hn, he, math.nan])
             sp.velocity = np.array([math.nan, math.nan, self.params["MPC_LAND_SPEED"]])
+        else:  # landed when RTL started: stay on the ground
+            sp.position = self._hold_pos.copy()
         return sp
 
     # ------------------------------------------------------------------ events / out
@@ -479,6 +538,8 @@ class Autopilot:
                 M.MAVLink_statustext_message(severity, raw[i : i + 50], self._text_id, k)
                 for k, i in enumerate(range(0, len(raw), 50))
             ]
+            if len(raw) % 50 == 0:  # the last chunk must end the text: an empty one does
+                msgs.append(M.MAVLink_statustext_message(severity, b"", self._text_id, len(msgs)))
         for link in self.links.values():
             for msg in msgs:
                 link.send(msg)
@@ -516,7 +577,7 @@ class Autopilot:
             link = self.links.get(name)
             if link is None:
                 raise LinkError(f"service_links: no link named {name!r}; links: {sorted(self.links)}")
-            for data, _new in link.receive():
+            for data, addr in link.receive():
                 # A UDP datagram carries whole packets: a torn packet must not swallow the
                 # start of the next datagram, so each datagram is parsed on its own.
                 if link.mav.buf_len() > 0:
@@ -532,11 +593,11 @@ class Autopilot:
                     link.mav.buf_index = 0
                     continue
                 for msg in msgs:
-                    if self._accept(link, msg):
+                    if self._accept(link, msg, addr):
                         out.append(msg)
         return out
 
-    def _accept(self, link: UdpLink, msg: MAVLink_message) -> bool:
+    def _accept(self, link: UdpLink, msg: MAVLink_message, addr: tuple[str, int]) -> bool:
         c = self.counters
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
@@ -554,16 +615,23 @@ class Autopilot:
             c["unknown_id"] += 1
             return False
         c["messages_received"] += 1
+        # The first valid (and, with a key, signed) packet fixes the partner; later senders
+        # are handled but never take the stream (PX4: set_client_source_initialized).
+        if not link.partner_latched and (not link.signed or bool(getattr(msg, "_signed", False))):
+            link.latch_partner(addr)
+        if not link.mavlink2 and bytes(msg.get_msgbuf()[:1]) == b"\xfd":
+            link.mavlink2 = True  # PX4 MAV_PROTO_VER 0: MAVLink 1 until a MAVLink 2 packet arrives
         if self.tlog is not None:
             self.tlog.write(self.time_ns, bytes(msg.get_msgbuf()))
         if self.failures.get(UNIT_MAVLINK, F_OK) == F_OFF and not (
             mtype in ("COMMAND_LONG", "COMMAND_INT") and int(getattr(msg, "command", 0)) == M.MAV_CMD_INJECT_FAILURE
         ):
             return True  # the link is "lost": the message is seen but has no effect
-        ts = getattr(msg, "target_system", None)
-        if ts is not None and ts not in (0, self.cfg.system_id):
-            c["other_target"] += 1
-            return True
+        if mtype not in ("COMMAND_LONG", "COMMAND_INT"):  # commands: evaluate_target_ok
+            ts = getattr(msg, "target_system", None)
+            if ts is not None and ts not in (0, self.cfg.system_id):
+                c["other_target"] += 1
+                return True
         try:
             self._handle(link, msg, mtype)
         except (ValueError, TypeError, OverflowError, struct.error):
@@ -574,9 +642,13 @@ class Autopilot:
         if mtype in ("COMMAND_LONG", "COMMAND_INT"):
             self._handle_command(link, msg, mtype == "COMMAND_INT")
         elif mtype == "SET_POSITION_TARGET_LOCAL_NED":
-            self._handle_setpoint(msg)
+            if self._target_component_ok(msg):
+                self._handle_setpoint(msg)
         elif mtype == "SET_ATTITUDE_TARGET":
-            self._handle_attitude_target(msg)
+            if self._target_component_ok(msg):
+                self._handle_attitude_target(msg)
+        elif mtype == "SET_MODE":
+            self._handle_set_mode_message(link, msg)
         elif mtype == "PARAM_REQUEST_LIST":
             for i, name in enumerate(self.params):
                 link.send(self._param_value(name, i))
@@ -587,10 +659,18 @@ class Autopilot:
         elif mtype == "TIMESYNC":
             if int(msg.tc1) == 0:
                 link.send(M.MAVLink_timesync_message(self.time_ns, int(msg.ts1)))
-        elif mtype in ("HEARTBEAT", "NAMED_VALUE_FLOAT", "STATUSTEXT", "SYSTEM_TIME", "PING", "MANUAL_CONTROL"):
+        elif mtype in ("HEARTBEAT", "NAMED_VALUE_FLOAT", "STATUSTEXT", "SYSTEM_TIME", "PING", "MANUAL_CONTROL",
+                       "RADIO_STATUS", "ADSB_VEHICLE", "COLLISION"):
             pass  # seen; nothing to do (no RC input is modelled)
         else:
             self.counters["unsupported_messages"] += 1
+
+    def _target_component_ok(self, msg: MAVLink_message) -> bool:
+        """PX4 handles a setpoint only for its component or MAV_COMP_ID_ALL (0)."""
+        if int(msg.target_component) in (0, self.cfg.component_id):
+            return True
+        self.counters["other_target"] += 1
+        return False
 
     # --- parameters
     def _param_value(self, name: str, index: int | None = None) -> MAVLink_message:
@@ -631,31 +711,38 @@ class Autopilot:
 
     # --- offboard setpoints
     def _handle_setpoint(self, msg: MAVLink_message) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED as PX4 decodes it (mavlink_receiver.cpp,
+        ``handle_message_set_position_target_local_ned``): LOCAL_NED position / velocity /
+        acceleration; BODY_NED velocity and acceleration only, rotated by the attitude, all
+        velocity (acceleration) dropped when one of its axes is ignored; other frames refused
+        with a STATUSTEXT; a setpoint with nothing in it is no offboard signal."""
         mask = int(msg.type_mask)
         frame = int(msg.coordinate_frame)
-        if frame not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
+        t = self.time_ns
+        if frame not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_NED):
             self.counters["invalid_fields"] += 1
+            self._emit(t, f"SET_POSITION_TARGET_LOCAL_NED coordinate frame {frame} unsupported", SEV_CRITICAL)
             return
-        if mask & M.POSITION_TARGET_TYPEMASK_FORCE_SET:
-            self.counters["unsupported_messages"] += 1
-            return
-
-        def pick(vals: tuple[float, float, float], bits: tuple[int, int, int]) -> np.ndarray:
-            return np.array([float(v) if not (mask & b) else math.nan for v, b in zip(vals, bits, strict=True)])
-
         raw = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.afx, msg.afy, msg.afz)
         if any(not (mask & (1 << i)) and not math.isfinite(float(v)) for i, v in enumerate(raw)):
             self.counters["invalid_fields"] += 1  # a field the mask says is used is NaN/inf
             return
-        pos = pick((msg.x, msg.y, msg.z), (1, 2, 4))
-        vel = pick((msg.vx, msg.vy, msg.vz), (8, 16, 32))
-        acc = pick((msg.afx, msg.afy, msg.afz), (64, 128, 256))
         yaw = float(msg.yaw) if not (mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE) else math.nan
         yawrate = float(msg.yaw_rate) if not (mask & M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE) else math.nan
-        # Every field that is used must be finite, and in a sane range (PX4 drops such input).
+        if frame == M.MAV_FRAME_LOCAL_NED:
+            pos = np.array([math.nan if mask & (1 << i) else float(raw[i]) for i in range(3)])
+            vel = np.array([math.nan if mask & (1 << i) else float(raw[i]) for i in range(3, 6)])
+            acc = np.array([math.nan if mask & (1 << i) else float(raw[i]) for i in range(6, 9)])
+        else:
+            R = self.est.out.R
+            pos = np.full(3, math.nan)
+            nan3 = np.full(3, math.nan)
+            vel = nan3 if mask & 0b111000 else R @ np.array([float(v) for v in raw[3:6]])
+            acc = nan3.copy() if mask & 0b111000000 else R @ np.array([float(v) for v in raw[6:9]])
+        # Every field that is used must be in a sane range (the emulator drops such input).
         for arr, lim in ((pos, 1e5), (vel, 1e3), (acc, 1e3)):
             used = ~np.isnan(arr)
-            if np.any(np.isinf(arr)) or np.any(np.abs(arr[used]) > lim):
+            if np.any(np.abs(arr[used]) > lim):
                 self.counters["invalid_fields"] += 1
                 return
         if (mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE) == 0 and not (math.isfinite(yaw) and abs(yaw) <= 10.0):
@@ -664,29 +751,21 @@ class Autopilot:
         if (mask & M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE) == 0 and not (math.isfinite(yawrate) and abs(yawrate) <= 50.0):
             self.counters["invalid_fields"] += 1
             return
-        if np.all(np.isnan(pos)) and np.all(np.isnan(vel)) and np.all(np.isnan(acc)):
-            self.counters["invalid_fields"] += 1
+        has_pos, has_vel, has_acc = (bool(np.any(~np.isnan(a))) for a in (pos, vel, acc))
+        if has_acc and mask & M.POSITION_TARGET_TYPEMASK_FORCE_SET:
+            self.counters["unsupported_messages"] += 1
+            self._emit(t, "SET_POSITION_TARGET_LOCAL_NED force not supported", SEV_CRITICAL)
             return
-        est = self.est.out
-        if frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
-            cy, sy = math.cos(est.yaw), math.sin(est.yaw)
-            rot = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-            pos = np.where(np.isnan(pos), math.nan, rot @ np.nan_to_num(pos, nan=0.0))
-            vel = np.where(np.isnan(vel), math.nan, rot @ np.nan_to_num(vel, nan=0.0))
-            acc = np.where(np.isnan(acc), math.nan, rot @ np.nan_to_num(acc, nan=0.0))
-        if frame in (M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
-            pos = pos + est.position_ned  # NaN stays NaN
+        if not (has_pos or has_vel or has_acc):
+            self.counters["invalid_fields"] += 1
+            self._emit(t, "SET_POSITION_TARGET_LOCAL_NED invalid", SEV_CRITICAL)
+            return
         if math.isfinite(yaw):
             yaw = frames.wrap_pi(yaw)
         self.offboard_sp = Setpoint(pos, vel, acc, yaw, yawrate)
-        if not np.all(np.isnan(pos)):
-            self.offboard_kind = "position"
-        elif not np.all(np.isnan(vel)):
-            self.offboard_kind = "velocity"
-        else:
-            self.offboard_kind = "acceleration"
-        self.offboard_last_ns = self.time_ns
-        self.health = self._health(self.time_ns)
+        self.offboard_kind = "position" if has_pos else "velocity" if has_vel else "acceleration"
+        self.offboard_last_ns = t
+        self.health = self._health(t)
 
     def _handle_attitude_target(self, msg: MAVLink_message) -> None:
         """SET_ATTITUDE_TARGET (PX4 offboard attitude or body-rate control + thrust)."""
@@ -725,106 +804,256 @@ class Autopilot:
         self.health = self._health(self.time_ns)
 
     # --- commands
-    def _ack(self, link: UdpLink, msg: MAVLink_message, result: int) -> None:
+    def _ack(self, link: UdpLink, msg: MAVLink_message, result: int, command: int | None = None) -> None:
         link.send(
             M.MAVLink_command_ack_message(
-                int(msg.command), result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+                int(msg.command) if command is None else command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
             )
         )
 
+    def _target_ok(self, cmd: int, ts: int, tc: int) -> bool:
+        """PX4 mavlink_receiver.cpp ``evaluate_target_ok``."""
+        if cmd in (M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, M.MAV_CMD_REQUEST_PROTOCOL_VERSION):
+            return ts in (0, self.cfg.system_id)  # broadcast, any component
+        return ts == self.cfg.system_id and tc in (self.cfg.component_id, M.MAV_COMP_ID_ALL)
+
+    def _handle_set_mode_message(self, link: UdpLink, msg: MAVLink_message) -> None:
+        """SET_MODE: PX4 turns it into DO_SET_MODE (mavlink_receiver.cpp ``handle_message_set_mode``:
+        param1 base_mode, param2 main mode, param3 sub mode of custom_mode) and the commander
+        answers it with a COMMAND_ACK for DO_SET_MODE."""
+        cm = int(msg.custom_mode)
+        p = [float(int(msg.base_mode)), float((cm >> 16) & 0xFF), float((cm >> 24) & 0xFF), 0.0]
+        t = self.time_ns
+        self.health = self._health(t)
+        self._ack(link, msg, self._set_mode_cmd(t, p, self.health), command=M.MAV_CMD_DO_SET_MODE)
+
     def _handle_command(self, link: UdpLink, msg: MAVLink_message, is_int: bool) -> None:
-        tc = int(getattr(msg, "target_component", 0))
-        if tc not in (0, self.cfg.component_id):
-            self.counters["other_target"] += 1
-            return
         cmd = int(msg.command)
+        if not self._target_ok(cmd, int(msg.target_system), int(msg.target_component)):
+            # PX4: "Reject alien commands" with FAILED (SITL links forward, but never saw that target).
+            self.counters["other_target"] += 1
+            self._ack(link, msg, FAILED)
+            return
         p = [float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4)]
-        p7 = float(msg.z) if is_int else float(msg.param7)
+        if is_int:  # PX4 handle_message_command_int: x, y are degE7 (INT32_MAX: unset), z as is
+            x, y = int(msg.x), int(msg.y)
+            unset = x == 0x7FFFFFFF and y == 0x7FFFFFFF
+            p5, p6 = (math.nan, math.nan) if unset else (x / 1e7, y / 1e7)
+            p7 = float(msg.z)
+            frame = int(msg.frame)
+        else:
+            p5, p6, p7 = float(msg.param5), float(msg.param6), float(msg.param7)
+            frame = M.MAV_FRAME_GLOBAL
+        if frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) and math.isfinite(p7):
+            p7 += self.cfg.home_alt_m - self.home_ned[2]  # relative to home -> AMSL
         t = self.time_ns
         self.health = self._health(t)
         h = self.health
         cm = self.commander
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            if not math.isfinite(p[0]) or p[0] not in (0.0, 1.0):
-                self._ack(link, msg, DENIED)
-                self.counters["invalid_fields"] += 1
-                return
-            force = p[1] == FORCE_MAGIC
-            if p[0] == 1.0:
-                was = cm.armed
-                res = cm.arm(t, h, force)
-                if res == ACCEPTED and not was:
-                    self._set_home()
-            else:
-                res = cm.disarm(t, self.land_det.landed, force)
-            self._ack(link, msg, res)
+            self._ack(link, msg, self._arm_disarm(t, p, h))
         elif cmd == M.MAV_CMD_NAV_TAKEOFF:
-            alt = p7
-            if is_int and int(msg.frame) in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
-                alt = self.cfg.home_alt_m - self.home_ned[2] + p7 if math.isfinite(p7) else math.nan
-            if math.isfinite(alt):
-                min_amsl = self.cfg.home_alt_m - self.home_ned[2] + self.params["MIS_TAKEOFF_ALT"]
-                if alt < min_amsl:
-                    if alt < min_amsl - 0.1:
-                        self._emit(t, f"Using minimum takeoff altitude: {self.params['MIS_TAKEOFF_ALT']:.2f} m", SEV_WARNING)
-                    alt = min_amsl
-            cur_amsl = self.cfg.home_alt_m - float(self.est.out.position_ned[2])
-            if not math.isfinite(alt):
-                alt = self.cfg.home_alt_m - self.home_ned[2] + self.params["MIS_TAKEOFF_ALT"]
-                self._emit(t, f"Using minimum takeoff altitude: {self.params['MIS_TAKEOFF_ALT']:.2f} m", SEV_INFO)
-            if alt < cur_amsl:  # PX4 takeoff.cpp: never go down
-                alt = cur_amsl
-                self._emit(t, "Already higher than takeoff altitude", SEV_CRITICAL)
-            self._ack(link, msg, cm.takeoff(t, h, alt))
+            self._ack(link, msg, cm.takeoff(t, h, self._takeoff_plan(p7, p[3], p5, p6)))
         elif cmd == M.MAV_CMD_NAV_LAND:
-            self._ack(link, msg, cm.land(t, h))
-        elif cmd == M.MAV_CMD_NAV_LOITER_UNLIM:
-            self._ack(link, msg, cm.request_mode(t, "AUTO.LOITER", h))
+            res = cm.land(t, h)
+            if res == ACCEPTED:
+                self._emit(t, "Landing at current position", SEV_INFO)
+            self._ack(link, msg, res)
         elif cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            self._ack(link, msg, cm.request_mode(t, "AUTO.RTL", h))
+            res = cm.request_mode(t, "AUTO.RTL", h)
+            if res == ACCEPTED:
+                self._emit(t, "Returning to launch", SEV_INFO)
+            self._ack(link, msg, res)
         elif cmd == M.MAV_CMD_DO_SET_MODE:
             self._ack(link, msg, self._set_mode_cmd(t, p, h))
+        elif cmd == M.MAV_CMD_DO_REPOSITION:
+            self._ack(link, msg, self._reposition_cmd(t, p, p5, p6, p7, h))
+        elif cmd == M.MAV_CMD_DO_SET_HOME:
+            self._ack(link, msg, self._set_home_cmd(p, p5, p6, p7))
+        elif cmd == M.MAV_CMD_DO_FLIGHTTERMINATION:
+            self._ack(link, msg, self._flight_termination(t, p[0]))
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            name = tm.ID_TO_NAME.get(int(p[0])) if math.isfinite(p[0]) else None
-            if name is None or not math.isfinite(p[1]) or name == "AUTOPILOT_VERSION":
-                self._ack(link, msg, UNSUPPORTED if name is None else DENIED)
+            # PX4 MavlinkReceiver::set_message_interval: HEARTBEAT and unknown ids -> FAILED.
+            mid = round(p[0]) if math.isfinite(p[0]) else -1
+            name = tm.ID_TO_NAME.get(mid)
+            if name is None or name not in tm.STREAMABLE or not math.isfinite(p[1]):
+                self._ack(link, msg, FAILED)
                 return
             self.schedules[link.name].set_interval_us(name, p[1], t)
             self._ack(link, msg, ACCEPTED)
-        elif cmd in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
-            mid = M.MAVLINK_MSG_ID_AUTOPILOT_VERSION if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES else p[0]
-            name = tm.ID_TO_NAME.get(int(mid)) if math.isfinite(mid) else None
-            if name is None:
-                self._ack(link, msg, UNSUPPORTED)
-                return
+        elif cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
+            mid = round(p[0]) if math.isfinite(p[0]) else 0
+            link.send(M.MAVLink_message_interval_message(mid & 0xFFFF, self._interval_us(link, mid)))
             self._ack(link, msg, ACCEPTED)
-            link.send(tm.BUILDERS[name](self))
+        elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
+            mid = round(p[0]) if math.isfinite(p[0]) else -1
+            if mid == M.MAVLINK_MSG_ID_MESSAGE_INTERVAL:  # PX4: REQUEST_MESSAGE(MESSAGE_INTERVAL, id)
+                req = round(p[1]) if math.isfinite(p[1]) else 0
+                link.send(M.MAVLink_message_interval_message(req & 0xFFFF, self._interval_us(link, req)))
+                self._ack(link, msg, ACCEPTED)
+                return
+            self._ack(link, msg, self._send_once(link, tm.ID_TO_NAME.get(mid)))
+        elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._ack(link, msg, self._send_once(link, "AUTOPILOT_VERSION"))
+        elif cmd == M.MAV_CMD_GET_HOME_POSITION:
+            self._ack(link, msg, self._send_once(link, "HOME_POSITION"))
         elif cmd == M.MAV_CMD_INJECT_FAILURE:
             self._ack(link, msg, self._inject_failure(t, p))
         else:
             self.counters["unsupported_commands"] += 1
             self._ack(link, msg, UNSUPPORTED)
 
+    def _send_once(self, link: UdpLink, name: str | None) -> int:
+        """REQUEST_MESSAGE: PX4 sends the message, then ACKs (handle_request_message_command);
+        an id it has no stream for is DENIED."""
+        if name is None:
+            return DENIED
+        link.send(tm.BUILDERS[name](self))
+        return ACCEPTED
+
+    def _interval_us(self, link: UdpLink, mid: int) -> int:
+        """PX4 get_message_interval: the stream's interval, 0 when it is not streamed."""
+        name = tm.ID_TO_NAME.get(mid)
+        iv = self.schedules[link.name].interval_ns.get(name) if name is not None else None
+        return 0 if iv is None else iv // 1000
+
+    def _arm_disarm(self, t: int, p: list[float], h: Health) -> int:
+        """PX4 Commander::handle_command, VEHICLE_CMD_COMPONENT_ARM_DISARM: param1 rounded;
+        21196 in param2 forces a disarm only (an external arm always runs the checks); a
+        refused transition is TEMPORARILY_REJECTED."""
+        cm = self.commander
+        action = round(p[0]) if math.isfinite(p[0]) else -1
+        if action not in (0, 1):
+            self.counters["invalid_fields"] += 1
+            self._emit(t, f"Unsupported ARM_DISARM param: {p[0]:.3f}", SEV_CRITICAL)
+            return UNSUPPORTED
+        forced = math.isfinite(p[1]) and round(p[1]) == FORCE_MAGIC
+        if action == 1:
+            was = cm.armed
+            res = cm.arm(t, h, force=False)
+            if res == ACCEPTED and not was:
+                self._set_home()
+            return res
+        return cm.disarm(t, self.land_det.landed, forced)
+
+    def _takeoff_plan(self, alt_amsl: float, yaw: float, lat: float, lon: float) -> TakeoffTarget:
+        """PX4 navigator takeoff (navigator_main.cpp NAV_TAKEOFF, takeoff.cpp
+        ``set_takeoff_position``): param7 AMSL; at least MIS_TAKEOFF_ALT above the current
+        altitude (1.14); never down; param4 yaw; param5/6 lat/lon of the target."""
+        t = self.time_ns
+        tko_alt = self.params["MIS_TAKEOFF_ALT"]
+        cur_amsl = self.cfg.home_alt_m - float(self.est.out.position_ned[2])
+        min_amsl = cur_amsl + tko_alt
+        if math.isfinite(alt_amsl):
+            if alt_amsl < min_amsl:
+                if alt_amsl < min_amsl - 0.1:
+                    self._emit(t, f"Using minimum takeoff altitude: {tko_alt:.2f} m", SEV_CRITICAL)
+                alt_amsl = min_amsl
+        else:
+            alt_amsl = min_amsl
+            self._emit(t, f"Using minimum takeoff altitude: {tko_alt:.2f} m", SEV_INFO)
+        if alt_amsl < cur_amsl:  # cannot happen with MIS_TAKEOFF_ALT >= 0; PX4 keeps the check
+            alt_amsl = cur_amsl
+            self._emit(t, "Already higher than takeoff altitude", SEV_CRITICAL)
+        xy = None
+        if math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180:
+            n, e = tm.geodetic_to_ne(lat, lon, self.cfg.home_lat_deg, self.cfg.home_lon_deg)
+            xy = (n, e)
+        return TakeoffTarget(alt_amsl, xy, frames.wrap_pi(yaw) if math.isfinite(yaw) else math.nan)
+
     def _set_mode_cmd(self, t: int, p: list[float], h: Health) -> int:
+        """PX4 Commander::handle_command, VEHICLE_CMD_DO_SET_MODE."""
         if not all(math.isfinite(v) for v in p[0:3]):
             self.counters["invalid_fields"] += 1
             return DENIED
-        base = int(p[0])
-        if not base & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            self._emit(t, "Mode change denied: only custom (PX4) modes", SEV_WARNING)
-            return DENIED
-        name = mode_from_ids(int(p[1]), int(p[2]))
+        base, main, sub = (int(v) & 0xFF for v in p[0:3])
+        if base & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            if main == MainMode.AUTO:
+                if sub == 0:
+                    name: str | None = "AUTO.MISSION"
+                elif sub in SET_MODE_AUTO_SUBS:
+                    name = mode_from_ids(main, sub)
+                else:
+                    self._emit(t, "Unsupported auto mode", SEV_CRITICAL)
+                    return TEMPORARILY_REJECTED
+            else:
+                name = mode_from_ids(main, 0)
+        else:
+            name = mode_from_base_mode(base)
         if name is None:
-            self._emit(t, f"Mode change denied: unknown mode {int(p[1])}/{int(p[2])}", SEV_WARNING)
-            return DENIED
+            return ACCEPTED  # PX4: no mode to change to, TRANSITION_NOT_CHANGED -> ACCEPTED
         res = self.commander.request_mode(t, name, h)
         if res == ACCEPTED and name == "AUTO.TAKEOFF":
-            self.commander.takeoff_alt_amsl = None
+            self.commander.takeoff_target = None
         return res
 
-    def _set_home(self) -> None:
-        p = self.est.out.position_ned
-        self.home_ned = (float(p[0]), float(p[1]), float(p[2]))
+    def _reposition_cmd(self, t: int, p: list[float], lat: float, lon: float, alt: float, h: Health) -> int:
+        """DO_REPOSITION (MAVSDK goto_location, QGC "Go to"): PX4's Commander switches to
+        AUTO.LOITER when param2 has MAV_DO_REPOSITION_FLAGS_CHANGE_MODE; the navigator flies
+        to param5/6/7 (current position / altitude where NaN), yaw param4, only while armed."""
+        flags = int(p[1]) if math.isfinite(p[1]) else 0
+        res = ACCEPTED
+        if flags & M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
+            res = self.commander.request_mode(t, "AUTO.LOITER", h)
+        if res != ACCEPTED or not self.commander.armed:
+            return res
+        est = self.est.out
+        n, e = float(est.position_ned[0]), float(est.position_ned[1])
+        if math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180:
+            n, e = tm.geodetic_to_ne(lat, lon, self.cfg.home_lat_deg, self.cfg.home_lon_deg)
+        d = self.cfg.home_alt_m - alt if math.isfinite(alt) else float(est.position_ned[2])
+        target = np.array([n, e, d])
+        if not np.all(np.abs(target) < 1e5):
+            self.counters["invalid_fields"] += 1
+            return DENIED
+        yaw = frames.wrap_pi(p[3]) if math.isfinite(p[3]) else math.nan
+        if self.commander.mode == "AUTO.LOITER":
+            self._on_mode_change("AUTO.LOITER")
+            self._hold_pos = target
+            if math.isfinite(yaw):
+                self._hold_yaw = yaw
+        else:
+            self._reposition = (target, yaw)
+        return ACCEPTED
+
+    def _set_home_cmd(self, p: list[float], lat: float, lon: float, alt: float) -> int:
+        """DO_SET_HOME (PX4 Commander): param1 1 = here; else param5/6/7 lat/lon/alt AMSL
+        (DENIED when not finite)."""
+        if math.isfinite(p[0]) and p[0] > 0.5:
+            self._set_home()
+            return ACCEPTED
+        if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt) and abs(lat) <= 90 and abs(lon) <= 180):
+            return DENIED
+        n, e = tm.geodetic_to_ne(lat, lon, self.cfg.home_lat_deg, self.cfg.home_lon_deg)
+        d = self.cfg.home_alt_m - alt
+        if not all(abs(v) < 1e6 for v in (n, e, d)):
+            return DENIED
+        self._set_home((n, e, d))
+        return ACCEPTED
+
+    def _flight_termination(self, t: int, p1: float) -> int:
+        """DO_FLIGHTTERMINATION (PX4 Commander): > 1.5 lockdown (motors off, test), > 0.5
+        terminate, else clear both; always ACCEPTED."""
+        if not math.isfinite(p1):
+            self.counters["invalid_fields"] += 1
+            return DENIED
+        if p1 > 1.5:
+            if not self.lockdown:
+                self._emit(t, "Lockdown: motors off", SEV_CRITICAL)
+            self.lockdown = True
+        elif p1 > 0.5:
+            if not self.commander.terminated:
+                self.commander.terminate(t, "commanded")
+        else:
+            self.lockdown = False
+            self.commander.clear_termination(t)
+        return ACCEPTED
+
+    def _set_home(self, ned: tuple[float, float, float] | None = None) -> None:
+        if ned is None:
+            p = self.est.out.position_ned
+            ned = (float(p[0]), float(p[1]), float(p[2]))
+        self.home_ned = ned
         if self.failures.get(UNIT_MAVLINK, F_OK) != F_OFF:
             msg = tm.home_position(self)  # PX4 publishes HOME_POSITION when home changes
             for link in self.links.values():

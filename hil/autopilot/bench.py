@@ -8,7 +8,6 @@ figure does not depend on how loaded the machine is).
 from __future__ import annotations
 
 import argparse
-import math
 import time
 
 
@@ -22,11 +21,20 @@ def main(argv: list[str] | None = None) -> int:
     args = ap_.parse_args(argv)
     sim = Simulation(SimConfig(), generate_world("open"), seed=1)
     ap = Autopilot(sim, AutopilotConfig(links=[LinkConfig(name="offboard", local_port=0, remote_port=9)]), seed=1)
+    # A client speaks first (MAVLink 2), as any real one does: the link then streams in MAVLink 2.
+    import socket
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+        s.sendto(bytes(hb.pack(mavlink.MAVLink(None, 255, 190))), ("127.0.0.1", ap.links["offboard"].local_port))
+        ap.service_links()
     hz = 1e9 / sim.physics_dt_ns
     for _ in range(int(2 * hz)):
         ap.step()
     ap.commander.arm(ap.time_ns, ap.health)
-    ap.commander.takeoff(ap.time_ns, ap.health, math.nan)
+    ap.commander.takeoff(ap.time_ns, ap.health, None)
     n = int(args.seconds * hz)
     c0 = time.process_time()
     for _ in range(n):

@@ -7,6 +7,7 @@ events (STATUSTEXT).  This is what the hypothesis state machine tests against a 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -21,24 +22,33 @@ DENIED = mavlink.MAV_RESULT_DENIED
 UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
 FAILED = mavlink.MAV_RESULT_FAILED
 
-FORCE_MAGIC = 21196  # PX4: COMPONENT_ARM_DISARM param2 that skips checks
+FORCE_MAGIC = 21196  # PX4: COMPONENT_ARM_DISARM param2 that forces a disarm (checks still run on arm)
 
-# Modes in which PX4 allows arming (AUTO.LAND / AUTO.RTL do not).
-ARMABLE_MODES = frozenset({"POSCTL", "ALTCTL", "OFFBOARD", "AUTO.LOITER", "AUTO.TAKEOFF"})
+# Modes in which PX4 allows arming without RC: mode_req_prevent_arming is set for AUTO.LAND
+# and AUTO.RTL (commander/ModeUtil/mode_requirements.cpp), POSCTL/ALTCTL need manual control.
+ARMABLE_MODES = frozenset({"OFFBOARD", "AUTO.LOITER", "AUTO.TAKEOFF"})
 # Modes that need a valid local position estimate.
 NEEDS_POSITION = frozenset({"POSCTL", "AUTO.LOITER", "AUTO.TAKEOFF", "AUTO.RTL"})
-# COM_OBL_RC_ACT -> action on offboard loss.  Without an RC link, "Manual" (2) cannot be
-# flown: PX4 then falls back further; the emulator lands (documented).
+# COM_OBL_RC_ACT -> the failsafe action PX4 starts from (commander/failsafe/failsafe.cpp,
+# ``Failsafe::fromOffboardLossActParam``): 0 Position, 1 Altitude, 2 Manual (Stabilized),
+# 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm.
 OBL_ACTIONS: dict[int, str] = {
     0: "POSCTL",
     1: "ALTCTL",
-    2: "AUTO.LAND",
+    2: "STABILIZED",
     3: "AUTO.RTL",
     4: "AUTO.LAND",
     5: "AUTO.LOITER",
     6: "TERMINATE",
     7: "DISARM",
 }
+# PX4's fallback chain when the action's mode cannot run (commander/failsafe/framework.cpp,
+# ``FailsafeBase::getSelectedAction``: FallbackPosCtrl -> FallbackAltCtrl -> FallbackStab ->
+# Hold -> RTL -> Land -> Descend -> Terminate).  Without RC the manual modes cannot run, so
+# Position ends in Hold.  The emulator's Land stands in for Descend (it needs only altitude).
+FALLBACK_CHAIN: tuple[str, ...] = ("POSCTL", "ALTCTL", "STABILIZED", "AUTO.LOITER", "AUTO.RTL", "AUTO.LAND")
+# The modes PX4 flags as needing manual control (mode_req_manual_control).
+MANUAL_MODES = frozenset({"MANUAL", "STABILIZED", "ACRO", "RATTITUDE", "POSCTL", "ALTCTL"})
 
 SEV_INFO = mavlink.MAV_SEVERITY_INFO
 SEV_WARNING = mavlink.MAV_SEVERITY_WARNING
@@ -61,6 +71,15 @@ class Health:
     offboard_kind: str | None = None  # "position", "velocity", "acceleration", "attitude", "rates"
 
 
+@dataclass
+class TakeoffTarget:
+    """Where NAV_TAKEOFF goes (navigator's takeoff triplet): AMSL altitude, NED xy, yaw."""
+
+    alt_amsl: float
+    xy: tuple[float, float] | None = None  # None: straight up
+    yaw: float = math.nan  # NaN: keep the heading
+
+
 EmitFn = Callable[[int, str, int], None]
 
 
@@ -77,7 +96,7 @@ class Commander:
         self.armed_at_ns: int | None = None
         self.landed_since_ns: int | None = None
         self.has_taken_off = False
-        self.takeoff_alt_amsl: float | None = None
+        self.takeoff_target: TakeoffTarget | None = None
 
     # --- helpers ---------------------------------------------------------------------
     def _say(self, now: int, text: str, severity: int = SEV_INFO) -> None:
@@ -92,8 +111,10 @@ class Commander:
         """None when ``name`` may be entered now, else the reason it may not."""
         if name not in MODE_IDS:
             return f"unknown mode {name}"
+        if name in MANUAL_MODES:
+            return "no RC (manual control) available"
         if name not in FLYABLE_MODES:
-            return f"{name} needs an RC link, which the emulator does not have"
+            return f"{name} is not available"
         if name in NEEDS_POSITION and not h.local_position_ok:
             return "no valid local position estimate"
         if name in ("ALTCTL", "AUTO.LAND") and not (h.altitude_ok and h.attitude_ok):
@@ -123,22 +144,28 @@ class Commander:
         return ACCEPTED
 
     def arm(self, now: int, h: Health, force: bool = False) -> int:
+        """Arm; a refusal is TEMPORARILY_REJECTED (PX4 Commander: TRANSITION_DENIED).
+
+        ``force`` skips the checks; PX4 never does that for an external command
+        (``arm(reason, cmd.from_external || !forced)``), so the MAVLink path never sets it.
+        """
         if self.armed:
             return ACCEPTED
         if self.terminated:
             self._say(now, "Arming denied: flight terminated, reboot required", SEV_CRITICAL)
-            return DENIED
+            return TEMPORARILY_REJECTED
         if not force:
             reason = self.preflight_failure(h)
             if reason is not None:
                 self._say(now, f"Preflight Fail: {reason}", SEV_CRITICAL)
-                return DENIED
+                return TEMPORARILY_REJECTED
             if self.mode not in ARMABLE_MODES:
-                self._say(now, f"Arming denied: not possible in {self.mode}", SEV_CRITICAL)
-                return DENIED
+                why = self.mode_allowed(self.mode, h) or "mode not armable"
+                self._say(now, f"Arming denied: {self.mode}: {why}", SEV_CRITICAL)
+                return TEMPORARILY_REJECTED
             if self.mode == "OFFBOARD" and not h.offboard_signal:
                 self._say(now, "Arming denied: no offboard signal", SEV_CRITICAL)
-                return DENIED
+                return TEMPORARILY_REJECTED
         self.armed = True
         self.armed_at_ns = now
         self.has_taken_off = False
@@ -163,27 +190,40 @@ class Commander:
             return ACCEPTED
         if not landed and not force:
             self._say(now, "Disarming denied: not landed", SEV_CRITICAL)
-            return DENIED
+            return TEMPORARILY_REJECTED
         self.armed = False
         self.armed_at_ns = None
         self._say(now, f"Disarmed by {reason}", SEV_INFO)
-        if self.mode in ("AUTO.LAND", "AUTO.TAKEOFF", "AUTO.RTL"):
+        # PX4 Commander::disarm: "Switch back to Hold mode after autonomous landing"
+        # (any auto mode -> AUTO.LOITER; OFFBOARD stays).
+        if self.mode.startswith("AUTO.") and self.mode != "AUTO.LOITER":
             self._set_mode(now, "AUTO.LOITER", "after disarm")
         self.failsafe = False
         return ACCEPTED
 
-    def takeoff(self, now: int, h: Health, alt_amsl: float) -> int:
+    def takeoff(self, now: int, h: Health, target: TakeoffTarget | None) -> int:
+        """AUTO.TAKEOFF to ``target`` (None: MIS_TAKEOFF_ALT above the current altitude)."""
         why = self.mode_allowed("AUTO.TAKEOFF", h)
         if why is not None:
-            self._say(now, f"Takeoff denied: {why}", SEV_CRITICAL)
+            self._say(now, f"Switching to AUTO.TAKEOFF is currently not possible: {why}", SEV_CRITICAL)
             return TEMPORARILY_REJECTED
-        self.takeoff_alt_amsl = alt_amsl
+        self.takeoff_target = target
         self.failsafe = False
         self._set_mode(now, "AUTO.TAKEOFF")
         return ACCEPTED
 
     def land(self, now: int, h: Health) -> int:
         return self.request_mode(now, "AUTO.LAND", h)
+
+    def set_mode_internal(self, now: int, name: str, reason: str = "") -> None:
+        """A mode change the autopilot itself makes (navigator: takeoff complete, ...)."""
+        self._set_mode(now, name, reason)
+
+    def clear_termination(self, now: int) -> None:
+        """DO_FLIGHTTERMINATION param1 0: PX4 clears force_failsafe and lockdown."""
+        if self.terminated:
+            self._say(now, "Flight termination cleared", SEV_WARNING)
+        self.terminated = False
 
     def terminate(self, now: int, reason: str) -> None:
         self._say(now, f"Flight termination: {reason}", SEV_CRITICAL)
@@ -203,10 +243,11 @@ class Commander:
             self.landed_since_ns = now
         # Offboard loss (COM_OF_LOSS_T) -> COM_OBL_RC_ACT.
         if self.mode == "OFFBOARD" and not h.offboard_signal:
-            action = OBL_ACTIONS.get(int(p["COM_OBL_RC_ACT"]), "AUTO.LOITER")
-            self._say(now, f"Failsafe activated: no offboard signal, {action}", SEV_CRITICAL)
+            action = OBL_ACTIONS.get(int(p["COM_OBL_RC_ACT"]), "POSCTL")
+            target = self.fallback(action, h)
+            self._say(now, f"Failsafe activated: no offboard signal, {_ACTION_TEXT.get(target, target)}", SEV_CRITICAL)
             self.failsafe = True
-            self._failsafe_to(now, action, h, landed)
+            self._failsafe_to(now, target)
             return
         # Loss of the local position estimate in a mode that needs it -> land.
         needs_pos = self.mode in NEEDS_POSITION or (
@@ -221,7 +262,7 @@ class Commander:
         if landed and self.landed_since_ns is not None:
             dt_s = (now - self.landed_since_ns) * 1e-9
             if self.has_taken_off and p["COM_DISARM_LAND"] > 0 and dt_s >= p["COM_DISARM_LAND"]:
-                self.disarm(now, True, reason="auto disarm on land")
+                self.disarm(now, True, reason="landing")
             elif (
                 not self.has_taken_off
                 and p["COM_DISARM_PRFLT"] > 0
@@ -230,15 +271,32 @@ class Commander:
             ):
                 self.disarm(now, True, reason="auto preflight disarming")
 
-    def _failsafe_to(self, now: int, action: str, h: Health, landed: bool) -> None:
+    def fallback(self, action: str, h: Health) -> str:
+        """The action PX4 ends up taking: ``action``, or the next in FALLBACK_CHAIN that can run."""
+        if action in ("DISARM", "TERMINATE"):
+            return action
+        chain = FALLBACK_CHAIN[FALLBACK_CHAIN.index(action):] if action in FALLBACK_CHAIN else (action,)
+        for mode in chain:
+            if self.mode_allowed(mode, h) is None:
+                return mode
+        # Descend (not a separate mode here): Land, which needs only an altitude estimate,
+        # and without one descends level with no xy hold.
+        return "AUTO.LAND"
+
+    def _failsafe_to(self, now: int, action: str) -> None:
         if action == "DISARM":
             self.disarm(now, True, force=True, reason="failsafe")
             return
         if action == "TERMINATE":
             self.terminate(now, "offboard signal lost")
             return
-        # PX4's failsafe fallback: when the chosen action's mode cannot be flown with the
-        # estimate at hand, land (Land needs only an altitude estimate; without one PX4
-        # would descend blind, which the emulator's Land does too, level with no xy hold).
-        target = action if self.mode_allowed(action, h) is None else "AUTO.LAND"
-        self._set_mode(now, target, "failsafe")
+        self._set_mode(now, action, "failsafe")
+
+
+_ACTION_TEXT = {
+    "AUTO.LOITER": "Hold",
+    "AUTO.RTL": "Return",
+    "AUTO.LAND": "Land",
+    "DISARM": "Disarm",
+    "TERMINATE": "Terminate",
+}

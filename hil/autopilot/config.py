@@ -16,8 +16,8 @@ class LinkConfig(BaseModel):
 
     PX4 SITL's defaults: the offboard/API link sends to 14540 from 14580; the GCS link
     sends to 14550 from 18570.  ``local_port`` 0 binds a free port (read it back from
-    ``Autopilot.links[name].local_port``).  The remote address is replaced by the address of
-    whoever last sent to the link, as PX4 does for UDP.
+    ``Autopilot.links[name].local_port``).  The link sends to the remote address until the
+    first valid packet arrives; its sender becomes the partner, once, as PX4 does for UDP.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -29,6 +29,9 @@ class LinkConfig(BaseModel):
     remote_port: int = Field(ge=1, le=65535)
     # "onboard" uses PX4's MAVLINK_MODE_ONBOARD stream rates, "normal" PX4's GCS rates.
     mode: str = "onboard"
+    # Rates (Hz) for this link only, over the mode's and AutopilotConfig.stream_rates_hz
+    # (PX4: ``mavlink stream -r RATE -s NAME -u PORT`` in the startup script).
+    stream_rates_hz: dict[str, float] = Field(default_factory=dict)
 
     @field_validator("mode")
     @classmethod
@@ -39,9 +42,13 @@ class LinkConfig(BaseModel):
 
 
 def default_links() -> list[LinkConfig]:
+    """PX4 SITL's two links (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink), GCS link
+    with the 50 Hz streams that script sets."""
+    from hil.autopilot.telemetry import SITL_GCS_RATES_HZ
+
     return [
         LinkConfig(name="offboard", local_port=14580, remote_port=14540, mode="onboard"),
-        LinkConfig(name="gcs", local_port=18570, remote_port=14550, mode="normal"),
+        LinkConfig(name="gcs", local_port=18570, remote_port=14550, mode="normal", stream_rates_hz=dict(SITL_GCS_RATES_HZ)),
     ]
 
 

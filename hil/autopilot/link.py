@@ -1,8 +1,17 @@
 """One MAVLink 2 endpoint over UDP (non-blocking socket, pymavlink's common dialect).
 
-Like PX4's UDP links the remote address is updated to whoever last sent to the local
-port.  Signing uses pymavlink's MAVLink 2 signing; with a key, messages that change
-state are accepted only when correctly signed (see ``STATE_CHANGING_IDS``).
+Partner: like PX4 (``src/modules/mavlink/mavlink_receiver.cpp``, ``MavlinkReceiver::run``:
+``get_client_source_initialized`` / ``set_client_source_initialized``, "partner IP"), the
+link sends to its configured remote address until a partner is known, then fixes the
+partner once and never changes it: a datagram from another address is still handled (PX4
+handles it too) but the stream does not follow it.  PX4 latches on the first datagram; the
+emulator latches on the first datagram that carries a valid MAVLink packet (good CRC and,
+with a signing key, a good signature), so a stray or garbled first datagram cannot take it.
+
+Signing: pymavlink's MAVLink 2 signing.  With a key, unsigned messages are accepted only
+when PX4's sign control accepts them (``src/modules/mavlink/mavlink_sign_control.cpp``,
+``MavlinkSignControl::accept_unsigned``: RADIO_STATUS, ADSB_VEHICLE, COLLISION); everything
+else, HEARTBEAT and PARAM_REQUEST_LIST included, must be signed.
 """
 
 from __future__ import annotations
@@ -15,20 +24,13 @@ from pymavlink.dialects.v20 import common as mavlink
 from hil.autopilot.config import LinkConfig
 from hil.autopilot.errors import LinkError
 
-# Messages that change the autopilot's state: rejected unsigned when a key is set.
-STATE_CHANGING_IDS: frozenset[int] = frozenset(
+# The messages PX4 accepts unsigned while signing is on (mavlink_sign_control.cpp,
+# ``unsigned_messages``): with a key set, everything else must be signed.
+UNSIGNED_ACCEPTED_IDS: frozenset[int] = frozenset(
     {
-        mavlink.MAVLINK_MSG_ID_COMMAND_LONG,
-        mavlink.MAVLINK_MSG_ID_COMMAND_INT,
-        mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
-        mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT,
-        mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
-        mavlink.MAVLINK_MSG_ID_PARAM_SET,
-        mavlink.MAVLINK_MSG_ID_SET_MODE,
-        mavlink.MAVLINK_MSG_ID_MANUAL_CONTROL,
-        mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT,
-        mavlink.MAVLINK_MSG_ID_MISSION_COUNT,
-        mavlink.MAVLINK_MSG_ID_SETUP_SIGNING,
+        mavlink.MAVLINK_MSG_ID_RADIO_STATUS,
+        mavlink.MAVLINK_MSG_ID_ADSB_VEHICLE,
+        mavlink.MAVLINK_MSG_ID_COLLISION,
     }
 )
 
@@ -62,6 +64,9 @@ class UdpLink:
         self.cfg = cfg
         self.name = cfg.name
         self.remote: tuple[str, int] = (cfg.remote_host, cfg.remote_port)
+        self.partner_latched = False  # PX4: client source initialised
+        # PX4 MAV_PROTO_VER 0: MAVLink 1 until a MAVLink 2 packet arrives (always 2 when signing).
+        self.mavlink2 = signing_key is not None
         try:
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             sock.setblocking(False)
@@ -94,7 +99,19 @@ class UdpLink:
 
     @staticmethod
     def _allow_unsigned(_mav: object, msg_id: int) -> bool:
-        return msg_id not in STATE_CHANGING_IDS
+        return msg_id in UNSIGNED_ACCEPTED_IDS
+
+    def set_partner(self, host: str, port: int) -> None:
+        """Fix the partner now (a client that knows its address, like PX4's ``-o``/``-t``)."""
+        self.remote = (host, int(port))
+        self.partner_latched = True
+
+    def latch_partner(self, addr: tuple[str, int]) -> bool:
+        """Take ``addr`` as the partner if none is fixed yet; True when it is the partner."""
+        if not self.partner_latched:
+            self.remote = (addr[0], int(addr[1]))
+            self.partner_latched = True
+        return (addr[0], int(addr[1])) == self.remote
 
     def _write(self, buf: bytes) -> None:
         if self.sock is None or not self.enabled:
@@ -125,11 +142,14 @@ class UdpLink:
     def send(self, msg: mavlink.MAVLink_message) -> None:
         if not self.enabled:
             return
-        self.mav.send(msg)
+        if self.mavlink2:
+            self.mav.send(msg)
+        elif msg.id <= 255:  # a MAVLink 1 frame has an 8-bit id: PX4 sends no others then
+            self.mav.send(msg, force_mavlink1=True)
 
-    def receive(self) -> list[tuple[bytes, bool]]:
-        """All datagrams waiting now (data, from_new_sender)."""
-        out: list[tuple[bytes, bool]] = []
+    def receive(self) -> list[tuple[bytes, tuple[str, int]]]:
+        """All datagrams waiting now, with their sender; the partner is not changed here."""
+        out: list[tuple[bytes, tuple[str, int]]] = []
         if self.sock is None:
             return out
         for _ in range(MAX_DATAGRAMS_PER_SERVICE):
@@ -143,9 +163,7 @@ class UdpLink:
                 break
             if not self.enabled:
                 continue  # MAVLINK_SIGNAL failure: the link is deaf
-            new = (addr[0], int(addr[1])) != self.remote
-            self.remote = (addr[0], int(addr[1]))
-            out.append((data, new))
+            out.append((data, (addr[0], int(addr[1]))))
         return out
 
     def close(self) -> None:

@@ -54,10 +54,11 @@ MODE_IDS: dict[str, tuple[int, int]] = {
     "AUTO.PRECLAND": (MainMode.AUTO, AutoSubMode.PRECLAND),
 }
 
-# Modes the emulator can fly.  The manual ones need an RC link, which the emulator does
-# not have, so PX4 would refuse them (or fail safe at once); they are refused here.
+# Modes the emulator can fly.  The manual ones (POSCTL and ALTCTL included) need manual
+# control input (PX4: mode_req_manual_control), and the emulator has no RC, so PX4 refuses
+# them (TEMPORARILY_REJECTED); so does the emulator.
 FLYABLE_MODES: frozenset[str] = frozenset(
-    {"POSCTL", "ALTCTL", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.LAND", "AUTO.RTL"}
+    {"OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.LAND", "AUTO.RTL"}
 )
 
 
@@ -72,6 +73,28 @@ def decode_custom_mode(custom_mode: int) -> str | None:
     main = (custom_mode >> 16) & 0xFF
     sub = (custom_mode >> 24) & 0xFF
     return mode_from_ids(main, sub)
+
+
+def mode_from_base_mode(base_mode: int) -> str | None:
+    """PX4's mapping of a DO_SET_MODE without MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    (Commander::handle_command, VEHICLE_CMD_DO_SET_MODE "use base mode"); None: no change."""
+    if base_mode & 4:  # MAV_MODE_FLAG_AUTO_ENABLED
+        return "AUTO.MISSION"
+    if base_mode & 64:  # MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        if base_mode & 8:  # MAV_MODE_FLAG_GUIDED_ENABLED
+            return "POSCTL"
+        if base_mode & 16:  # MAV_MODE_FLAG_STABILIZE_ENABLED
+            return "STABILIZED"
+        return "MANUAL"
+    return None
+
+
+# AUTO sub-modes DO_SET_MODE accepts (Commander::handle_command): READY and RTGS are refused
+# ("Unsupported auto mode"); sub-mode 0 means MISSION.
+SET_MODE_AUTO_SUBS = frozenset(
+    {AutoSubMode.TAKEOFF, AutoSubMode.LOITER, AutoSubMode.MISSION, AutoSubMode.RTL, AutoSubMode.LAND,
+     AutoSubMode.FOLLOW_TARGET, AutoSubMode.PRECLAND}
+)
 
 
 def mode_from_ids(main: int, sub: int) -> str | None:

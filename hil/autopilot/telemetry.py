@@ -43,6 +43,16 @@ ONBOARD_RATES_HZ: dict[str, float] = {
     "HOME_POSITION": 0.5,
     "BATTERY_STATUS": 0.5,
     "GPS_RAW_INT": 5.0,  # PX4: "unlimited" (each GPS update); the position sensor runs at 10 Hz
+    "HIGHRES_IMU": 50.0,
+    "ODOMETRY": 30.0,
+    "ATTITUDE_TARGET": 10.0,
+    "VFR_HUD": 10.0,
+    "SERVO_OUTPUT_RAW": 10.0,
+    "NAV_CONTROLLER_OUTPUT": 10.0,
+    "TIMESYNC": 10.0,  # PX4-initiated (tc1 = 0, ts1 = sim time in ns)
+    "SCALED_PRESSURE": 1.0,
+    "GPS_GLOBAL_ORIGIN": 1.0,
+    "PING": 1.0,
 }
 
 NORMAL_RATES_HZ: dict[str, float] = {
@@ -60,6 +70,23 @@ NORMAL_RATES_HZ: dict[str, float] = {
     "HOME_POSITION": 0.5,
     "BATTERY_STATUS": 0.5,
     "GPS_RAW_INT": 1.0,
+    "ATTITUDE_TARGET": 2.0,
+    "VFR_HUD": 4.0,
+    "SERVO_OUTPUT_RAW": 1.0,
+    "NAV_CONTROLLER_OUTPUT": 1.0,
+    "GPS_GLOBAL_ORIGIN": 1.0,
+    "PING": 0.1,
+}
+
+# PX4 SITL raises these on the GCS link (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink:
+# ``mavlink stream -r 50 -s LOCAL_POSITION_NED -u $udp_gcs_port_local`` ...).
+SITL_GCS_RATES_HZ: dict[str, float] = {
+    "POSITION_TARGET_LOCAL_NED": 50.0,
+    "LOCAL_POSITION_NED": 50.0,
+    "GLOBAL_POSITION_INT": 50.0,
+    "ATTITUDE": 50.0,
+    "ATTITUDE_QUATERNION": 50.0,
+    "ATTITUDE_TARGET": 50.0,
 }
 
 # Fixed epoch for SYSTEM_TIME.time_unix_usec (2026-01-01T00:00:00Z) + sim time: deterministic.
@@ -94,6 +121,18 @@ def ned_to_geodetic(n: float, e: float, d: float, lat0: float, lon0: float, alt0
     lat = lat0 + math.degrees(n / EARTH_RADIUS_M)
     lon = lon0 + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
     return lat, lon, alt0 - d
+
+
+def geodetic_to_ne(lat: float, lon: float, lat0: float, lon0: float) -> tuple[float, float]:
+    """(lat, lon) deg -> local (north, east) m about the home point; inverse of ned_to_geodetic."""
+    n = math.radians(lat - lat0) * EARTH_RADIUS_M
+    e = math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+    return n, e
+
+
+def pressure_hpa(alt_amsl_m: float) -> float:
+    """ISA static pressure at an altitude (the inverse of PX4's baro altitude formula)."""
+    return 1013.25 * max(0.0, 1.0 - 2.25577e-5 * alt_amsl_m) ** 5.25588
 
 
 def rot_to_quat_wxyz(R: np.ndarray) -> list[float]:
@@ -134,15 +173,22 @@ def param_from_wire(wire: float, param_type: int) -> float:
 
 
 def heartbeat(ap: Autopilot) -> MAVLink_message:
+    """PX4 streams/HEARTBEAT.hpp: base_mode from the vehicle_control_mode flags (manual ->
+    MANUAL_INPUT, attitude -> STABILIZE, auto -> AUTO | GUIDED | STABILIZE): armed OFFBOARD
+    with position/velocity/attitude setpoints is 145, with body rates 129; armed AUTO 157."""
     cm = ap.commander
     main = (encode_custom_mode(cm.mode) >> 16) & 0xFF
     base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     if cm.armed:
         base |= M.MAV_MODE_FLAG_SAFETY_ARMED
-    if main in (MainMode.POSCTL, MainMode.ALTCTL):
+    if main in (MainMode.POSCTL, MainMode.ALTCTL, MainMode.STABILIZED, MainMode.MANUAL):
         base |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
-    elif main in (MainMode.AUTO, MainMode.OFFBOARD):
+    elif main == MainMode.ACRO:
+        base |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+    elif main == MainMode.AUTO:
         base |= M.MAV_MODE_FLAG_AUTO_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+    elif main == MainMode.OFFBOARD and ap.offboard_kind != "rates":
+        base |= M.MAV_MODE_FLAG_STABILIZE_ENABLED
     if cm.terminated:
         status = M.MAV_STATE_FLIGHT_TERMINATION
     elif cm.failsafe and cm.armed:
@@ -208,11 +254,13 @@ def altitude(ap: Autopilot) -> MAVLink_message:
 
 
 def extended_sys_state(ap: Autopilot) -> MAVLink_message:
+    """PX4 streams/EXTENDED_SYS_STATE.hpp: TAKEOFF / LANDING from the navigator's current
+    setpoint type (so RTL's final descent is LANDING too)."""
     if ap.landed:
         ls = M.MAV_LANDED_STATE_ON_GROUND
-    elif ap.mode == "AUTO.TAKEOFF":
+    elif ap.sp_type == "takeoff":
         ls = M.MAV_LANDED_STATE_TAKEOFF
-    elif ap.mode == "AUTO.LAND":
+    elif ap.sp_type == "land":
         ls = M.MAV_LANDED_STATE_LANDING
     else:
         ls = M.MAV_LANDED_STATE_IN_AIR
@@ -325,12 +373,106 @@ def gps_raw_int(ap: Autopilot) -> MAVLink_message:
     )
 
 
+def highres_imu(ap: Autopilot) -> MAVLink_message:
+    acc, gyr = ap.imu_frd if ap.imu_frd is not None else (np.zeros(3), np.zeros(3))
+    alt = ap.cfg.home_alt_m + ap.baro_alt_m
+    mag = ap.estimate.R.T @ np.array([0.2, 0.0, 0.4])  # no magnetometer: a nominal field, from the attitude
+    return M.MAVLink_highres_imu_message(
+        ap.time_ns // 1000, float(acc[0]), float(acc[1]), float(acc[2]), float(gyr[0]), float(gyr[1]), float(gyr[2]),
+        float(mag[0]), float(mag[1]), float(mag[2]),
+        pressure_hpa(alt), 0.0, alt, 25.0, 0x1BFF, 0,
+    )
+
+
+def odometry(ap: Autopilot) -> MAVLink_message:
+    """PX4 streams/ODOMETRY.hpp: pose in LOCAL_NED, velocity and rates in BODY_FRD."""
+    e = ap.estimate
+    p = e.position_ned
+    v = e.R.T @ e.velocity_ned
+    r = e.rates_frd
+    cov = [math.nan] + [0.0] * 20
+    return M.MAVLink_odometry_message(
+        ap.time_ns // 1000, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, float(p[0]), float(p[1]), float(p[2]),
+        rot_to_quat_wxyz(e.R), float(v[0]), float(v[1]), float(v[2]), float(r[0]), float(r[1]), float(r[2]),
+        cov, cov, 0, M.MAV_ESTIMATOR_TYPE_AUTOPILOT, 0,
+    )
+
+
+def attitude_target(ap: Autopilot) -> MAVLink_message:
+    att = ap.offboard_att if ap.mode == "OFFBOARD" and ap.offboard_kind == "attitude" else ap.att_sp
+    R = att.R if att is not None else ap.estimate.R
+    r = ap.rates_sp
+    return M.MAVLink_attitude_target_message(
+        ap.time_boot_ms, 0, rot_to_quat_wxyz(R), float(r[0]), float(r[1]), float(r[2]), float(ap.thrust)
+    )
+
+
+def vfr_hud(ap: Autopilot) -> MAVLink_message:
+    e = ap.estimate
+    v = e.velocity_ned
+    gs = math.hypot(float(v[0]), float(v[1]))
+    hdg = int(round(math.degrees(e.yaw) % 360.0)) % 360
+    return M.MAVLink_vfr_hud_message(
+        gs, gs, hdg, int(max(0.0, min(100.0, ap.thrust * 100.0))), ap.cfg.home_alt_m - float(e.position_ned[2]),
+        -float(v[2]),
+    )
+
+
+def servo_output_raw(ap: Autopilot) -> MAVLink_message:
+    pwm = [int(round(1000 + 1000 * float(u))) if ap.armed else 900 for u in ap.motor_cmd[:4]]
+    pwm += [0] * (8 - len(pwm))
+    return M.MAVLink_servo_output_raw_message((ap.time_ns // 1000) & 0xFFFFFFFF, 0, *pwm)
+
+
+def nav_controller_output(ap: Autopilot) -> MAVLink_message:
+    e = ap.estimate
+    sp = ap.pos_ctl.pos_sp
+    d = sp[0:2] - e.position_ned[0:2]
+    dist = float(math.hypot(float(d[0]), float(d[1]))) if np.all(np.isfinite(d)) else 0.0
+    bearing = math.degrees(math.atan2(float(d[1]), float(d[0]))) if dist > 0 else 0.0
+    alt_err = float(e.position_ned[2] - sp[2]) if math.isfinite(float(sp[2])) else 0.0
+    att = ap.att_sp
+    roll = pitch = 0.0
+    if att is not None:
+        R = att.R
+        pitch = math.degrees(-math.asin(max(-1.0, min(1.0, float(R[2, 0])))))
+        roll = math.degrees(math.atan2(float(R[2, 1]), float(R[2, 2])))
+    return M.MAVLink_nav_controller_output_message(
+        roll, pitch, _i16(math.degrees(ap.yaw_sp)), _i16(bearing), min(65535, int(dist)), alt_err, 0.0, 0.0
+    )
+
+
+def timesync(ap: Autopilot) -> MAVLink_message:
+    return M.MAVLink_timesync_message(0, ap.time_ns)  # PX4-initiated: the peer answers with tc1
+
+
+def scaled_pressure(ap: Autopilot) -> MAVLink_message:
+    return M.MAVLink_scaled_pressure_message(
+        ap.time_boot_ms, pressure_hpa(ap.cfg.home_alt_m + ap.baro_alt_m), 0.0, 2500, 0
+    )
+
+
+def gps_global_origin(ap: Autopilot) -> MAVLink_message:
+    c = ap.cfg
+    return M.MAVLink_gps_global_origin_message(
+        int(round(c.home_lat_deg * 1e7)), int(round(c.home_lon_deg * 1e7)), int(round(c.home_alt_m * 1000)),
+        ap.time_ns // 1000,
+    )
+
+
+def ping(ap: Autopilot) -> MAVLink_message:
+    return M.MAVLink_ping_message(ap.time_ns // 1000, (ap.time_ns // 1_000_000_000) & 0xFFFFFFFF, 0, 0)
+
+
 def autopilot_version(ap: Autopilot) -> MAVLink_message:
+    """Capabilities: what the emulator implements of what PX4 sets (mavlink_main.cpp,
+    ``Mavlink::send_autopilot_capabilities``); PX4's MISSION_* bits are left out: no missions."""
     caps = (
         M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
         | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
         | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
         | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+        | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
         | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
         | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
     )
@@ -361,7 +503,20 @@ BUILDERS: dict[str, Callable[[Autopilot], MAVLink_message]] = {
     "POSITION_TARGET_LOCAL_NED": position_target_local_ned,
     "GPS_RAW_INT": gps_raw_int,
     "AUTOPILOT_VERSION": autopilot_version,
+    "HIGHRES_IMU": highres_imu,
+    "ODOMETRY": odometry,
+    "ATTITUDE_TARGET": attitude_target,
+    "VFR_HUD": vfr_hud,
+    "SERVO_OUTPUT_RAW": servo_output_raw,
+    "NAV_CONTROLLER_OUTPUT": nav_controller_output,
+    "TIMESYNC": timesync,
+    "SCALED_PRESSURE": scaled_pressure,
+    "GPS_GLOBAL_ORIGIN": gps_global_origin,
+    "PING": ping,
 }
+
+# SET_MESSAGE_INTERVAL: every stream but HEARTBEAT (PX4 set_message_interval refuses it).
+STREAMABLE: frozenset[str] = frozenset(BUILDERS) - {"HEARTBEAT"}
 
 # message id -> name, for SET_MESSAGE_INTERVAL / REQUEST_MESSAGE
 ID_TO_NAME: dict[int, str] = {getattr(M, f"MAVLINK_MSG_ID_{name}"): name for name in BUILDERS}

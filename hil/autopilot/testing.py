@@ -31,7 +31,7 @@ class LockstepClient:
         self.sock.setblocking(False)
         self.sock.bind(("127.0.0.1", 0))
         self.port = int(self.sock.getsockname()[1])
-        ap.links[link].remote = ("127.0.0.1", self.port)
+        ap.links[link].set_partner("127.0.0.1", self.port)
         self.mav = mavlink.MAVLink(self, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
         if signing_key is not None:
@@ -43,6 +43,7 @@ class LockstepClient:
         self.received: list[MAVLink_message] = []
         self.acks: list[tuple[int, int]] = []
         self.texts: list[str] = []
+        self._chunks: dict[int, list[str]] = {}
 
     # pymavlink writes here
     def write(self, buf: bytes) -> None:
@@ -70,9 +71,21 @@ class LockstepClient:
                 if t == "COMMAND_ACK":
                     self.acks.append((int(m.command), int(m.result)))
                 elif t == "STATUSTEXT":
-                    self.texts.append(str(m.text))
+                    self._text(m)
         self.received.extend(out)
         return out
+
+    def _text(self, m: MAVLink_message) -> None:
+        """STATUSTEXT, MAVLink 2 chunks (id != 0) joined: a chunk under 50 characters ends it."""
+        text = str(m.text)
+        tid = int(getattr(m, "id", 0) or 0)
+        if tid == 0:
+            self.texts.append(text)
+            return
+        parts = self._chunks.setdefault(tid, [])
+        parts.append(text)
+        if len(text) < 50:
+            self.texts.append("".join(self._chunks.pop(tid)))
 
     def step(self, n: int = 1) -> None:
         for _ in range(n):

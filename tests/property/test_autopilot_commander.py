@@ -9,7 +9,6 @@ from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, ru
 
 from hil.autopilot.commander import (
     ACCEPTED,
-    DENIED,
     TEMPORARILY_REJECTED,
     Commander,
     Health,
@@ -19,7 +18,16 @@ from hil.autopilot.params import Params
 
 pytestmark = pytest.mark.property
 
-OBL = {0: "POSCTL", 1: "ALTCTL", 2: "AUTO.LAND", 3: "AUTO.RTL", 4: "AUTO.LAND", 5: "AUTO.LOITER"}
+# COM_OBL_RC_ACT -> PX4's fallback chain without RC (failsafe/framework.cpp getSelectedAction):
+# Position / Altitude / Manual cannot run, so they start at Hold; Hold -> Return -> Land.
+OBL_CHAIN = {
+    0: ("AUTO.LOITER", "AUTO.RTL", "AUTO.LAND"),
+    1: ("AUTO.LOITER", "AUTO.RTL", "AUTO.LAND"),
+    2: ("AUTO.LOITER", "AUTO.RTL", "AUTO.LAND"),
+    3: ("AUTO.RTL", "AUTO.LAND"),
+    4: ("AUTO.LAND",),
+    5: ("AUTO.LOITER", "AUTO.RTL", "AUTO.LAND"),
+}
 
 health_st = st.builds(
     Health,
@@ -37,11 +45,11 @@ health_st = st.builds(
 
 
 def model_mode_ok(name: str, h: Health) -> bool:
-    if name in ("MANUAL", "ACRO", "STABILIZED", "RATTITUDE") or name not in FLYABLE_MODES:
-        return False
-    if name in ("POSCTL", "AUTO.LOITER", "AUTO.TAKEOFF", "AUTO.RTL"):
+    if name in ("MANUAL", "ACRO", "STABILIZED", "RATTITUDE", "POSCTL", "ALTCTL") or name not in FLYABLE_MODES:
+        return False  # no RC: PX4's manual modes cannot run
+    if name in ("AUTO.LOITER", "AUTO.TAKEOFF", "AUTO.RTL"):
         return h.local_position_ok
-    if name in ("ALTCTL", "AUTO.LAND"):
+    if name == "AUTO.LAND":
         return h.altitude_ok and h.attitude_ok
     if name == "OFFBOARD":
         if not (h.offboard_signal and h.attitude_ok):
@@ -95,25 +103,25 @@ class CommanderModel(RuleBasedStateMachine):
         if self.m_armed:
             expect = ACCEPTED
         elif self.m_terminated:
-            expect = DENIED
+            expect = TEMPORARILY_REJECTED
         elif force:
             expect = ACCEPTED
         else:
             checks = h.imu_ok and h.baro_ok and h.gps_ok and h.converged
-            mode_ok = self.m_mode in ("POSCTL", "ALTCTL", "OFFBOARD", "AUTO.LOITER", "AUTO.TAKEOFF")
+            mode_ok = self.m_mode in ("OFFBOARD", "AUTO.LOITER", "AUTO.TAKEOFF")
             offb = self.m_mode != "OFFBOARD" or h.offboard_signal
-            expect = ACCEPTED if checks and mode_ok and offb else DENIED
+            expect = ACCEPTED if checks and mode_ok and offb else TEMPORARILY_REJECTED
         assert res == expect, (res, expect, self.m_mode, h)
         if res == ACCEPTED:
             self.m_armed = True
-        if res == DENIED:
+        if res == TEMPORARILY_REJECTED:
             assert self.texts, "a refusal says why (STATUSTEXT)"
 
     @rule(landed=st.booleans(), force=st.booleans())
     def disarm(self, landed: bool, force: bool) -> None:
         res = self.cm.disarm(self.t, landed, force)
         if self.m_armed and not landed and not force:
-            assert res == DENIED
+            assert res == TEMPORARILY_REJECTED
             return
         assert res == ACCEPTED
         if self.m_armed and self.m_mode in ("AUTO.LAND", "AUTO.TAKEOFF", "AUTO.RTL"):
@@ -144,11 +152,11 @@ class CommanderModel(RuleBasedStateMachine):
                 self.m_armed = False
                 self.m_terminated = True
             else:
-                target = OBL[act]
-                self.m_mode = target if model_mode_ok(target, h) else "AUTO.LAND"
+                chain = OBL_CHAIN[act]
+                self.m_mode = next((m for m in chain if model_mode_ok(m, h)), "AUTO.LAND")
             assert any("no offboard signal" in s for s in self.texts[-3:])
             return
-        needs_pos = self.m_mode in ("POSCTL", "AUTO.LOITER", "AUTO.TAKEOFF", "AUTO.RTL") or (
+        needs_pos = self.m_mode in ("AUTO.LOITER", "AUTO.TAKEOFF", "AUTO.RTL") or (
             self.m_mode == "OFFBOARD" and h.offboard_kind in ("position", "velocity")
         )
         if needs_pos and not h.local_position_ok:

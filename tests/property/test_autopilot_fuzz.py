@@ -124,7 +124,7 @@ def test_nan_and_out_of_range_fields_change_nothing(rig: Any, data: st.DataObjec
     _sim, ap, c = rig
     nan = data.draw(st.sampled_from([math.nan, math.inf, -math.inf, 1e38]))
     kind = data.draw(st.sampled_from(["arm", "mode", "mode_int", "param", "setpoint", "interval", "attitude"]))
-    before = (ap.armed, ap.mode, dict(ap.params), ap.offboard_last_ns, ap.commander.takeoff_alt_amsl)
+    before = (ap.armed, ap.mode, dict(ap.params), ap.offboard_last_ns, ap.commander.takeoff_target)
     if kind == "arm":
         msg: Any = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, nan, 21196, 0, 0, 0, 0, 0)
     elif kind == "mode":
@@ -154,6 +154,6 @@ def test_nan_and_out_of_range_fields_change_nothing(rig: Any, data: st.DataObjec
         msg = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, nan, nan, 0, 0, 0, 0, 0)
     c.send(msg)
     c.service()
-    after = (ap.armed, ap.mode, dict(ap.params), ap.offboard_last_ns, ap.commander.takeoff_alt_amsl)
+    after = (ap.armed, ap.mode, dict(ap.params), ap.offboard_last_ns, ap.commander.takeoff_target)
     assert after == before
     check_invariants(ap)

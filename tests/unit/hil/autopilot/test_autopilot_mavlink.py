@@ -59,7 +59,7 @@ def test_message_interval_request_message_timesync(make_ap: Factory) -> None:
     av = c.last["AUTOPILOT_VERSION"]
     assert av.capabilities & M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     assert av.capabilities & M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-    assert c.command(M.MAV_CMD_REQUEST_MESSAGE, 99_999) == M.MAV_RESULT_UNSUPPORTED
+    assert c.command(M.MAV_CMD_REQUEST_MESSAGE, 99_999) == M.MAV_RESULT_DENIED  # PX4: no such stream
     c.send(M.MAVLink_timesync_message(0, 12345))
     c.service()
     ts = c.last["TIMESYNC"]
@@ -71,7 +71,7 @@ def test_unsupported_and_other_target(make_ap: Factory) -> None:
     assert c.command(M.MAV_CMD_DO_SET_SERVO, 1, 1500) == M.MAV_RESULT_UNSUPPORTED
     assert ap.counters["unsupported_commands"] == 1
     c.step(250 * 3)
-    assert c.command(ARM, 1, target=(42, 1)) is None  # another system's: silently ignored
+    assert c.command(ARM, 1, target=(42, 1)) == M.MAV_RESULT_FAILED  # PX4 evaluate_target_ok: alien
     assert ap.counters["other_target"] == 1 and not ap.armed
 
 
@@ -104,14 +104,15 @@ def test_param_protocol(make_ap: Factory) -> None:
 def test_preflight_checks_and_force_arm(make_ap: Factory) -> None:
     ap, c = make_ap()
     c.step(5)
-    assert c.command(ARM, 1) == M.MAV_RESULT_DENIED  # estimator not converged yet
+    assert c.command(ARM, 1) == M.MAV_RESULT_TEMPORARILY_REJECTED  # estimator not converged yet
     assert any("Preflight Fail" in t for t in c.texts) and not ap.armed
     c.step(250 * 3)
     assert c.command(ARM, 1) == M.MAV_RESULT_ACCEPTED and ap.armed
     assert c.command(ARM, 0) == M.MAV_RESULT_ACCEPTED and not ap.armed
     ap2, c2 = make_ap(seed=1)
     c2.step(5)
-    assert c2.command(ARM, 1, 21196) == M.MAV_RESULT_ACCEPTED and ap2.armed  # PX4's force value
+    # PX4 runs the checks for an external arm even with the force value 21196
+    assert c2.command(ARM, 1, 21196) == M.MAV_RESULT_TEMPORARILY_REJECTED and not ap2.armed
 
 
 def test_inject_failure_gated_and_gps_loss_blocks_arming(make_ap: Factory) -> None:
@@ -127,7 +128,7 @@ def test_inject_failure_gated_and_gps_loss_blocks_arming(make_ap: Factory) -> No
     assert c.command(inj, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OFF, 0) == M.MAV_RESULT_ACCEPTED
     c.step(250 * 3)
     assert not ap.health.gps_ok
-    assert c.command(ARM, 1) == M.MAV_RESULT_DENIED
+    assert c.command(ARM, 1) == M.MAV_RESULT_TEMPORARILY_REJECTED
     assert not c.last["SYS_STATUS"].onboard_control_sensors_health & M.MAV_SYS_STATUS_SENSOR_GPS
     assert c.command(inj, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OK, 0) == M.MAV_RESULT_ACCEPTED
     c.step(250 * 2)
@@ -152,9 +153,8 @@ def test_offboard_rules_and_loss_failsafe(make_ap: Factory) -> None:
     c.service()
     # MAVSDK's pattern: one setpoint, then start offboard
     assert c.command(set_mode, 1, 6, 0) == M.MAV_RESULT_ACCEPTED and ap.mode == "OFFBOARD"
-    # BODY_NED velocity is rotated by the current yaw
-    yaw = ap.estimate.yaw
-    assert np.allclose(ap.offboard_sp.velocity[0:2], [math.cos(yaw), math.sin(yaw)], atol=1e-6)
+    # BODY_NED velocity is rotated by the current attitude (PX4: R * v_body)
+    assert np.allclose(ap.offboard_sp.velocity, ap.estimate.R @ np.array([1.0, 0.0, 0.0]), atol=1e-3)
     c.step(int(250 * 0.4))
     assert ap.mode == "OFFBOARD"
     c.step(int(250 * 0.2))  # stream silent > COM_OF_LOSS_T -> COM_OBL_RC_ACT=4 (Land)
@@ -168,12 +168,12 @@ def test_offboard_rules_and_loss_failsafe(make_ap: Factory) -> None:
 def test_disarm_refused_in_air_and_mode_denials(make_ap: Factory) -> None:
     ap, c = make_ap(seed=2)
     _takeoff(ap, c)
-    assert c.command(ARM, 0) == M.MAV_RESULT_DENIED and ap.armed
+    assert c.command(ARM, 0) == M.MAV_RESULT_TEMPORARILY_REJECTED and ap.armed
     assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 1, 0) == M.MAV_RESULT_TEMPORARILY_REJECTED  # MANUAL: no RC
-    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 99, 0) == M.MAV_RESULT_DENIED
-    assert c.command(M.MAV_CMD_DO_SET_MODE, 0, 3, 0) == M.MAV_RESULT_DENIED  # not a custom mode
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 99, 0) == M.MAV_RESULT_ACCEPTED  # PX4: no such mode, no change
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 0, 3, 0) == M.MAV_RESULT_ACCEPTED  # base mode without flags: no change
     assert ap.mode == "AUTO.LOITER"
-    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 3, 0) == M.MAV_RESULT_ACCEPTED and ap.mode == "POSCTL"
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 3, 0) == M.MAV_RESULT_TEMPORARILY_REJECTED and ap.mode == "AUTO.LOITER"
 
 
 def test_signing_rejects_unsigned_state_changes(make_ap: Factory) -> None:
@@ -185,9 +185,10 @@ def test_signing_rejects_unsigned_state_changes(make_ap: Factory) -> None:
     c.send(M.MAVLink_param_set_message(1, 1, b"MPC_XY_VEL_MAX", 3.0, M.MAV_PARAM_TYPE_REAL32))
     c.service()
     assert ap.params["MPC_XY_VEL_MAX"] == 12.0 and ap.counters["rejected_unsigned"] == 2
-    c.send(M.MAVLink_timesync_message(0, 5))  # not state-changing: allowed unsigned
+    c.send(M.MAVLink_timesync_message(0, 5))  # PX4 sign control: only RADIO_STATUS, ADSB, COLLISION unsigned
     c.service()
-    assert "TIMESYNC" in c.last
+    assert not any(m.get_type() == "TIMESYNC" and m.ts1 == 5 for m in c.received)
+    assert ap.counters["rejected_unsigned"] == 3
     wrong = make_ap(seed=1, key=key, client_key=bytes(32))[1]
     wrong.step(250 * 3)
     assert wrong.command(ARM, 1) is None and not wrong.ap.armed
