@@ -157,3 +157,51 @@ def test_nan_and_out_of_range_fields_change_nothing(rig: Any, data: st.DataObjec
     after = (ap.armed, ap.mode, dict(ap.params), ap.offboard_last_ns, ap.commander.takeoff_target)
     assert after == before
     check_invariants(ap)
+
+
+@pytest.fixture(scope="module")
+def strays() -> Iterator[list[Any]]:
+    import socket
+
+    socks = []
+    for _ in range(3):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        socks.append(s)
+    yield socks
+    for s in socks:
+        s.close()
+
+
+@FUZZ
+@given(data=st.data())
+def test_other_ports_never_take_the_partner(rig: Any, strays: list[Any], data: st.DataObject) -> None:
+    """PX4 src/modules/mavlink/mavlink_receiver.cpp, MavlinkReceiver::run: the partner is fixed
+    once; random bytes and dialect packets from other ports never move the stream, random
+    bytes change nothing, and the heartbeat keeps coming."""
+    _sim, ap, c = rig
+    partner = ap.links["offboard"].remote
+    assert partner == ("127.0.0.1", c.port)
+    before = (ap.armed, ap.mode, dict(ap.params))
+    dest = ("127.0.0.1", ap.links["offboard"].local_port)
+    chunks = data.draw(st.lists(st.one_of(st.binary(min_size=1, max_size=300), packets(MSG_CLASSES)), min_size=1,
+                                max_size=5))
+    only_random = True
+    for chunk in chunks:
+        data.draw(st.sampled_from(strays)).sendto(chunk, dest)
+        only_random = only_random and chunk[:1] not in (b"\xfd", b"\xfe")
+    c.service()
+    assert ap.links["offboard"].remote == partner
+    if only_random:
+        assert (ap.armed, ap.mode, dict(ap.params)) == before
+    check_invariants(ap)
+
+
+def test_thousands_of_stray_datagrams_keep_partner_heartbeat_and_state() -> None:
+    """The CI-sized run of ``python -m hil.autopilot.fuzzbench`` (docs/autopilot.md records the
+    100,000-datagram run): 3,000 datagrams from 4 other ports."""
+    from hil.autopilot.fuzzbench import run_fuzz
+
+    r = run_fuzz(3000, ports=4, seed=1)
+    assert r.datagrams == 3000 and r.partner_kept and r.state_kept
+    assert r.heartbeats >= int(r.sim_s)
