@@ -48,13 +48,13 @@ def _valid_packets(rng: np.random.Generator) -> list[bytes]:
                 args.append(bytes(rng.integers(32, 127, max(n, 1)).astype(np.uint8)))
                 continue
             if ftype in ("float", "double"):
-                v: object = [float(x) for x in rng.normal(0, 1e3, n)] if n else float(rng.normal(0, 1e3))
+                v: object = np.asarray(rng.normal(0.0, 1e3, size=n)).tolist() if n else float(rng.normal(0.0, 1e3))
             else:
                 bits = int(ftype.split("int")[1].split("_")[0])
                 lo, hi = (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1) if not ftype.startswith("u") else (0, 2**bits - 1)
                 hi = min(hi, 2**31 - 1)
                 lo = max(lo, -(2**31))
-                v = [int(x) for x in rng.integers(lo, hi, n)] if n else int(rng.integers(lo, hi))
+                v = rng.integers(lo, hi, size=n).tolist() if n else int(rng.integers(lo, hi))
             args.append(v)
         try:
             out.append(bytes(cls(*args).pack(mav)))
