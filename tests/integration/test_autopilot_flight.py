@@ -5,6 +5,7 @@ autopilot (step + service_links) in lockstep with the client."""
 from __future__ import annotations
 
 import math
+import socket
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -39,6 +40,8 @@ class Client:
         self.texts: list[str] = []
         self.stream: Callable[[], None] | None = None
         self._next_stream_ns = 0
+        self.stray: Callable[[], None] | None = None  # another program on another port
+        self._next_stray_ns = 0
 
     def pump(self) -> None:
         ap = self.ap
@@ -46,6 +49,9 @@ class Client:
         if self.stream is not None and ap.time_ns >= self._next_stream_ns:
             self.stream()
             self._next_stream_ns = ap.time_ns + 50_000_000  # 20 Hz in sim time
+        if self.stray is not None and ap.time_ns >= self._next_stray_ns:
+            self.stray()
+            self._next_stray_ns = ap.time_ns + 250_000_000
         ap.service_links()
         while True:
             m = self.conn.recv_match(blocking=False)
@@ -115,6 +121,21 @@ def test_arm_takeoff_offboard_square_land_disarm(flight: Any) -> None:
     c.conn.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 2.0, mavlink.MAV_PARAM_TYPE_REAL32)
     c.wait(lambda: "PARAM_VALUE" in c.last and c.last["PARAM_VALUE"].param_value == 2.0, 1.0, "PARAM_VALUE")
 
+    # From now on another program on another port sends garbage and valid packets (issue 11):
+    # PX4 keeps its partner (mavlink_receiver.cpp set_client_source_initialized).
+    stray_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stray_sock.bind(("127.0.0.1", 0))
+    stray_mav = mavlink.MAVLink(None, srcSystem=254, srcComponent=1)
+    dest = ("127.0.0.1", ap.links["offboard"].local_port)
+    hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+
+    def stray() -> None:
+        stray_sock.sendto(b"\x00not mavlink at all" * 8, dest)
+        stray_sock.sendto(bytes(hb.pack(stray_mav)), dest)
+
+    c.stray = stray
+    partner = ap.links["offboard"].remote
+
     # Wait (sim time) until the pre-arm checks pass, as PX4's mavsdk_tests do, then arm.
     prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
     c.wait(lambda: "SYS_STATUS" in c.last and c.last["SYS_STATUS"].onboard_control_sensors_health & prearm,
@@ -180,6 +201,8 @@ def test_arm_takeoff_offboard_square_land_disarm(flight: Any) -> None:
     assert sim.true_state().position_enu_m[2] < 0.2
     assert not sim.collisions() or all("ground" in str(x.other).lower() for x in sim.collisions())
     assert ap.counters["bad_crc"] == 0 and ap.counters["rejected_unsigned"] == 0
+    assert ap.links["offboard"].remote == partner and ap.counters["bad_data"] > 100
+    stray_sock.close()
 
     ap.close()
     records = list(read_tlog(tmp_path / "flight.tlog"))
