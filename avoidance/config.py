@@ -87,6 +87,11 @@ class RefineConfig(_Strict):
     outlier_rel: float = Field(default=0.5, gt=0.0, description="mono/stereo disagreement rejection")
     max_depth_m: float = Field(default=10.0, gt=0.0, description="stereo points beyond are not used")
     min_r2: float = Field(default=0.0, ge=0.0, le=1.0, description="skip the update when the fit's R^2 is lower")
+    weight_power: float = Field(
+        default=4.0, ge=0.0, le=4.0,
+        description="least-squares weights 1/max(d, weight_ref_m)^p (d: the seed line's depth); 0 = the paper's OLS",
+    )
+    weight_ref_m: float = Field(default=3.0, gt=0.0, description="points nearer than this weigh the same")
     scale_bounds: tuple[float, float] = (1e-3, 1e3)
     offset_bounds_m: tuple[float, float] = (-100.0, 100.0)
     initial_scale: float = 1.0
@@ -94,8 +99,12 @@ class RefineConfig(_Strict):
 
 
 class AvoidConfig(_Strict):
-    """Eqs. (4)-(6) and Algorithm 1."""
+    """Eqs. (4)-(6) and Algorithm 1, or the corridor law (shared keys: speeds, goal, altitude)."""
 
+    law: Literal["paper", "corridor"] = Field(
+        default="paper",
+        description="paper: eqs. (4)-(6) + Algorithm 1; corridor: free distance along headings (avoidance/corridor.py)",
+    )
     d_c_m: float = Field(default=3.0, gt=0.0, description="critical depth of eq. (5)")
     g_a: float = Field(default=1.5, gt=0.0, description="steering shaping gain of eq. (6)")
     g_c: float = Field(default=1.0, ge=0.0, description="collision gain of Algorithm 1")
@@ -131,6 +140,40 @@ class AvoidConfig(_Strict):
     )
 
 
+class CorridorConfig(_Strict):
+    """The corridor law (``avoid.law: corridor``; avoidance/corridor.py explains each key)."""
+
+    comfort_radius_m: float = Field(default=0.8, gt=0.0, description="half-width of the corridor tried first")
+    radius_m: float = Field(default=0.55, gt=0.0, description="half-width of the swept corridor (vehicle radius + margin)")
+    min_radius_m: float = Field(default=0.45, gt=0.0, description="squeeze half-width, used when no heading fits radius_m")
+    band_m: float = Field(default=0.6, gt=0.0, description="points within this height of the vehicle can be hit")
+    ground_clearance_m: float = Field(default=0.5, ge=0.0, description="points lower above the ground are the ground")
+    max_range_m: float = Field(default=20.0, gt=0.0, description="farther points are ignored")
+    min_depth_m: float = Field(default=0.1, gt=0.0, description="refined depth <= 0 counts as this (near)")
+    points_per_column: int = Field(default=3, ge=1, le=64, description="nearest points kept per image column")
+    work_width_px: int = Field(default=160, ge=16, description="columns per image used (decimation above)")
+    block_k: int = Field(default=2, ge=1, description="points needed to block a corridor")
+    lookahead_m: float = Field(default=8.0, gt=0.0, description="free distance is capped here")
+    required_free_m: float = Field(default=3.0, gt=0.0, description="a heading is feasible with this much free (or the goal distance)")
+    blocked_free_m: float = Field(default=0.8, ge=0.0, description="no heading this free: blocked, stop and turn")
+    recover_turn_deg: float = Field(default=45.0, gt=0.0, le=90.0, description="yaw step while blocked")
+    switch_cost: float = Field(default=0.5, ge=0.0, description="cost per radian away from the previous course")
+    heading_step_deg: float = Field(default=2.0, gt=0.0, le=20.0, description="candidate heading grid")
+    view_margin_deg: float = Field(default=8.0, ge=0.0, description="candidates stop this far inside the view's edges")
+    yaw_rate_max_dps: float = Field(default=90.0, gt=0.0, description="commanded course rate limit")
+    brake_tau_s: float = Field(default=0.6, gt=0.0, description="velocity decay time constant when braking (1/MPC_XY_VEL_P_ACC)")
+    reaction_s: float = Field(default=0.3, ge=0.0, description="frame period + latency + control lag before braking")
+    stop_margin_m: float = Field(default=0.6, ge=0.0, description="free distance kept when braking")
+    memory_s: float = Field(default=1.5, ge=0.0, description="remembered points (blind sides only)")
+    memory_near_m: float = Field(default=0.3, ge=0.0, description="remembered points nearer are kept even in view")
+
+    @model_validator(mode="after")
+    def _radii(self) -> CorridorConfig:
+        if not self.min_radius_m <= self.radius_m <= self.comfort_radius_m:
+            raise ValueError("radii must satisfy min_radius_m <= radius_m <= comfort_radius_m")
+        return self
+
+
 class HealthConfig(_Strict):
     """Degraded operation (issue 4 item 7)."""
 
@@ -161,6 +204,7 @@ class StackConfig(_Strict):
     superpixels: SuperpixelConfig = SuperpixelConfig()
     refine: RefineConfig = RefineConfig()
     avoid: AvoidConfig = AvoidConfig()
+    corridor: CorridorConfig = CorridorConfig()
     health: HealthConfig = HealthConfig()
     mavlink: MavlinkConfig = MavlinkConfig()
 

@@ -7,6 +7,7 @@ missing there is no stereo: s and t are held and the command uses the remaining 
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Mapping
@@ -15,7 +16,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from avoidance.calibration import LEFT, RIGHT, RigCalibration, body_bearings, body_drop_per_depth
+from avoidance.calibration import (
+    LEFT,
+    RIGHT,
+    RigCalibration,
+    body_bearings,
+    body_drop_per_depth,
+    pixel_rays,
+)
 from avoidance.command import (
     HeadingController,
     ImageCommand,
@@ -23,12 +31,16 @@ from avoidance.command import (
     fuse,
     image_command,
     superpixel_set,
+    wrap_pi,
 )
 from avoidance.config import StackConfig
+from avoidance.corridor import CameraRays, CorridorPlanner, points_from_depth
 from avoidance.mono import MonoDepthEstimator
 from avoidance.refine import ScaleOffsetFilter, UpdateResult, reliable_points
 from avoidance.stereo import StereoDepth
 from avoidance.superpixels import Superpixels
+
+log = logging.getLogger("avoidance")
 
 F32 = NDArray[np.float32]
 U8 = NDArray[np.uint8]
@@ -76,6 +88,19 @@ class _Geometry:
         self.fov = {
             c: (math.radians(calib.camera(c).hfov_deg), math.radians(calib.camera(c).vfov_deg)) for c in (LEFT, RIGHT)
         }
+        stride = max(1, int(round(calib.image_width / cfg.corridor.work_width_px)))
+        self.rays = {
+            c: CameraRays(
+                (pixel_rays(calib.camera(c), calib.image_width, calib.image_height) @ calib.camera(c).R_body_camera.T)[
+                    ::stride, ::stride
+                ],
+                np.asarray(calib.camera(c).t_body_camera, dtype=np.float64),
+                stride,
+            )
+            for c in (LEFT, RIGHT)
+        }
+        #: half of the rig's total horizontal view (the outermost pixel bearing)
+        self.view_half_rad = float(max(np.max(np.abs(self.bearings[c][0])) for c in (LEFT, RIGHT)))
 
 
 class AvoidancePipeline:
@@ -86,6 +111,10 @@ class AvoidancePipeline:
         self.filter = ScaleOffsetFilter(cfg.refine)
         self.heading = HeadingController(cfg.avoid)
         self._geo: dict[tuple[int, int], _Geometry] = {(calib.image_width, calib.image_height): _Geometry(calib, cfg)}
+        geo0 = self._geo[(calib.image_width, calib.image_height)]
+        self.corridor: CorridorPlanner | None = (
+            CorridorPlanner(cfg.corridor, cfg.avoid, geo0.view_half_rad) if cfg.avoid.law == "corridor" else None
+        )
 
     def _geometry(self, width: int, height: int) -> _Geometry:
         key = (width, height)
@@ -113,7 +142,9 @@ class AvoidancePipeline:
         if LEFT in rgb and RIGHT in rgb and self.cfg.refine.enabled:
             stereo = geo.stereo.compute(rgb[LEFT], rgb[RIGHT])
         t2 = time.perf_counter()
-        labels = {c: geo.superpixels.segment(rgb[c]) for c in rgb}
+        # superpixels serve the refinement's reliable points and the paper's law
+        need_labels = bool(stereo) or self.corridor is None
+        labels = {c: geo.superpixels.segment(rgb[c]) for c in rgb} if need_labels else {}
         t3 = time.perf_counter()
         update: UpdateResult | None = None
         if stereo and self.cfg.refine.enabled:
@@ -127,7 +158,7 @@ class AvoidancePipeline:
         refined = {c: self.filter.apply(mono[c]) for c in mono}
         t4 = time.perf_counter()
         cmds: dict[int, ImageCommand] = {}
-        for c in rgb:
+        for c in rgb if self.corridor is None else ():
             lab, n = labels[c]
             u, v = geo.bearings[c]
             max_drop = None
@@ -148,14 +179,59 @@ class AvoidancePipeline:
         position_ned_m: tuple[float, float, float],
         yaw_rad: float,
         goal_ne_m: tuple[float, float],
+        velocity_ned_mps: tuple[float, float, float] | None = None,
     ) -> StepResult:
         per = self.perceive(rgb, depth, t_ns, -position_ned_m[2])
         t0 = time.perf_counter()
-        delta_t, delta_v, p_frame = fuse(per.commands)
-        sp = self.heading.step(delta_t, delta_v, p_frame, position_ned_m, yaw_rad, goal_ne_m, t_ns)
+        if self.corridor is not None:
+            vel = None if velocity_ned_mps is None else (velocity_ned_mps[0], velocity_ned_mps[1])
+            sp, delta_t, delta_v, p_frame = self._corridor_step(per, position_ned_m, yaw_rad, goal_ne_m, t_ns, vel)
+        else:
+            delta_t, delta_v, p_frame = fuse(per.commands)
+            sp = self.heading.step(delta_t, delta_v, p_frame, position_ned_m, yaw_rad, goal_ne_m, t_ns)
         extra = (time.perf_counter() - t0) * 1000.0
         times = StageTimes(
             per.times.mono_ms, per.times.stereo_ms, per.times.superpixels_ms, per.times.scaling_ms, per.times.command_ms + extra
         )
         per = Perception(per.refined_m, per.stereo_m, per.commands, per.update, times)
         return StepResult(sp, delta_t, delta_v, p_frame, per)
+
+    def _corridor_step(
+        self,
+        per: Perception,
+        position_ned_m: tuple[float, float, float],
+        yaw_rad: float,
+        goal_ne_m: tuple[float, float],
+        t_ns: int,
+        velocity_ne_mps: tuple[float, float] | None,
+    ) -> tuple[Setpoint, float, float, float]:
+        """The corridor law (avoidance/corridor.py) on the refined depth, plus the altitude
+        hold and the goal test shared with the paper's law."""
+        assert self.corridor is not None
+        av = self.cfg.avoid
+        n, e, dn = position_ned_m
+        alt = -dn
+        if per.refined_m:
+            h, w = next(iter(per.refined_m.values())).shape[:2]
+            geo = self._geometry(w, h)
+            pts = np.concatenate(
+                [points_from_depth(d, geo.rays[c], alt, self.cfg.corridor) for c, d in per.refined_m.items()]
+            )
+        else:
+            pts = np.zeros((0, 2))
+        cmd = self.corridor.step(pts, (n, e), yaw_rad, goal_ne_m, t_ns, velocity_ne_mps)
+        if log.isEnabledFor(logging.DEBUG):
+            log.debug(
+                "corridor t=%.2f ne=(%.2f,%.2f) yaw=%.1f chosen=%.1f course=%.1f v=%.2f free=%.2f p=%.2f "
+                "blocked=%s pts=%d s=%.3f t=%.3f",
+                t_ns * 1e-9, n, e, math.degrees(yaw_rad), math.degrees(cmd.chosen_rad), math.degrees(cmd.course_rad),
+                cmd.speed_mps, cmd.free_m, cmd.p_coll, cmd.blocked, cmd.n_points, self.filter.scale, self.filter.offset_m,
+            )
+        dist = math.hypot(goal_ne_m[0] - n, goal_ne_m[1] - e)
+        at_goal = dist <= av.goal_threshold_m
+        v = 0.0 if at_goal else cmd.speed_mps
+        vz_up = float(np.clip(av.altitude_gain * (av.altitude_m - alt), -av.vz_max_mps, av.vz_max_mps))
+        course = cmd.course_rad
+        sp = Setpoint(v * math.cos(course), v * math.sin(course), -vz_up, course, v, cmd.p_coll, at_goal)
+        delta_t = float(np.clip(wrap_pi(course - yaw_rad) / math.radians(av.max_steer_deg), -1.0, 1.0))
+        return sp, delta_t, 0.0, cmd.p_coll

@@ -1,0 +1,268 @@
+"""The corridor law: steering and speed from the free distance along candidate headings.
+
+Our law (``avoid.law: corridor``), an alternative to the paper's eqs. (4)-(6) and
+Algorithm 1 (``avoid.law: paper``). It uses the same refined depth (mono CNN + stereo
+refinement in the overlap); it differs in how that depth becomes a command:
+
+1. **Points, not image mass.** Every pixel's refined z-depth becomes a 3-D point in the body
+   frame (FLU) through the calibration's rays. Points lower than ``ground_clearance_m`` above
+   the ground (camera height from the position estimate) are the ground; points more than
+   ``band_m`` above or below the flight height cannot be hit. Per image column the
+   ``points_per_column`` nearest remaining points are kept (a thin trunk is a few columns
+   wide and stays; averaging over a superpixel would erase it). Refined depth ≤ 0 means
+   "nearer than the fit can say": it counts as ``min_depth_m``, never as far.
+2. **Memory for the blind sides.** Points seen in the last ``memory_s`` are kept in the
+   world frame (NED) and used only where the cameras do not look now (outside the current
+   field of view, or nearer than ``memory_near_m``): a trunk that left
+   the view while the vehicle passes it still blocks a turn toward it. Inside the view, the
+   current frame is authoritative, so a moving obstacle leaves no trail there.
+3. **Free distance along a corridor.** For a heading θ (body frame, θ > 0 is right, the
+   stack's u convention) the free distance is how far a disc of radius r can
+   travel along θ before it touches the ``block_k``-th point: one stray point does not
+   block, two do. Headings are candidates on a grid over the view, minus ``view_margin_deg``
+   at each edge, plus the goal's own bearing when it lies in the view.
+4. **Choice.** A heading is feasible when its free distance reaches
+   ``min(required_free_m, distance to the goal)``. The corridor's radius r is tried in
+   layers, ``comfort_radius_m`` first, then ``radius_m``, then ``min_radius_m`` (a squeeze
+   through a narrow gap): the first layer with a feasible heading is used, so the vehicle
+   keeps its distance where the forest allows it. Among feasible headings the one with the
+   least ``|ψ − ψ_goal| + switch_cost·|ψ − ψ_previous|`` wins (the second term damps
+   switching between two gaps). If none is feasible the freest wins; if even that is
+   shorter than ``blocked_free_m`` the vehicle is **blocked**.
+5. **Blocked recovery.** Stop (v = 0) and yaw by ``recover_turn_deg`` per step toward the
+   side whose half of the view is freer, keeping that side until a feasible heading shows.
+6. **Speed** along the commanded course: the speed from which the vehicle stops, after a
+   reaction time ``reaction_s`` and a first-order velocity decay ``brake_tau_s``, within
+   the free distance less
+   ``stop_margin_m``; the same along the vehicle's present velocity (it keeps flying that
+   while it turns); at most V_max and ``arrival_gain·distance``. Nearness brakes, whatever
+   the obstacle's image area.
+7. **Heading damping.** The commanded course moves toward the chosen heading by at most
+   ``yaw_rate_max_dps`` of capture time; the speed is computed along the commanded course
+   itself, not the chosen one, so the vehicle never flies a course it did not check.
+   The yaw setpoint is the course (the cameras look where the vehicle flies).
+
+``p_coll`` (telemetry, and the property tests): the danger straight ahead,
+``clip((d_c − free(0) )/(d_c − stop_margin), 0, 1)``: non-decreasing as any obstacle comes
+nearer along its bearing, 1 when the corridor ahead is blocked within ``stop_margin``.
+
+Mirror symmetry: the scene and the goal mirrored (θ → −θ) give the mirrored command, except
+on exact ties between two headings, which are broken by the previous course and then to
+the right (as the rules of the air say); the property test skips exact ties.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from avoidance.config import AvoidConfig, CorridorConfig
+
+F64 = NDArray[np.float64]
+
+
+def wrap_pi(a: float) -> float:
+    """Angle wrapped to [−π, π)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class CameraRays:
+    """One camera's decimated unit-z rays in the body frame (FLU) and its optical centre."""
+
+    rays_flu: F64  # (H', W', 3)
+    origin_flu_m: F64  # (3,)
+    stride: int
+
+
+@dataclass(frozen=True)
+class CorridorCommand:
+    """What the law decided for one frame (angles NED, speeds m/s)."""
+
+    course_rad: float  # commanded course = yaw setpoint
+    speed_mps: float
+    p_coll: float
+    chosen_rad: float  # the heading chosen this frame (before rate limiting)
+    free_m: float  # free distance along the commanded course
+    blocked: bool
+    n_points: int
+
+
+def points_from_depth(
+    depth_m: NDArray[np.floating], cam: CameraRays, altitude_m: float | None, cfg: CorridorConfig
+) -> F64:
+    """Obstacle points (N, 2) in the body frame, (forward, right), metres, of one image."""
+    z = np.asarray(depth_m, dtype=np.float64)[:: cam.stride, :: cam.stride]
+    h, w = cam.rays_flu.shape[:2]
+    z = z[:h, :w]
+    z = np.where(np.isfinite(z), z, np.inf)
+    z = np.where(z <= 0.0, cfg.min_depth_m, z)  # the fit says "nearer than 0": near, not far
+    z = np.minimum(z, 1e6)
+    p = z[..., None] * cam.rays_flu + cam.origin_flu_m
+    up = p[..., 2]
+    keep = (np.abs(up) <= cfg.band_m) & (z < cfg.max_range_m)
+    if altitude_m is not None and math.isfinite(altitude_m):
+        keep &= (altitude_m + up) > cfg.ground_clearance_m
+    rng = np.where(keep, np.hypot(p[..., 0], p[..., 1]), np.inf)
+    k = min(cfg.points_per_column, rng.shape[0])
+    idx = np.argpartition(rng, k - 1, axis=0)[:k]  # (k, W') rows of the k nearest per column
+    cols = np.broadcast_to(np.arange(rng.shape[1]), idx.shape)
+    sel = np.isfinite(rng[idx, cols])
+    fwd = p[..., 0][idx, cols][sel]
+    right = -p[..., 1][idx, cols][sel]
+    return np.stack([fwd, right], axis=1)
+
+
+def free_distance(points_fr: F64, headings_rad: F64, radius_m: float, block_k: int, cap_m: float) -> F64:
+    """Free travel (m) of a disc of ``radius_m`` along each heading before it touches the
+    ``block_k``-th point; ``cap_m`` when fewer points are in the way."""
+    th = np.asarray(headings_rad, dtype=np.float64).reshape(1, -1)
+    if points_fr.size == 0:
+        return np.full(th.shape[1], cap_m)
+    x = points_fr[:, :1]
+    y = points_fr[:, 1:2]
+    c, s = np.cos(th), np.sin(th)
+    along = x * c + y * s
+    lat = -x * s + y * c
+    hit = (along > 0.0) & (np.abs(lat) < radius_m)
+    d = np.where(hit, along - np.sqrt(np.maximum(0.0, radius_m * radius_m - lat * lat)), np.inf)
+    k = min(block_k, d.shape[0])
+    kth = np.partition(d, k - 1, axis=0)[k - 1]
+    return np.clip(kth, 0.0, cap_m)
+
+
+@dataclass
+class CorridorPlanner:
+    """The corridor law's state: previous course, blocked side, point memory (NED)."""
+
+    cfg: CorridorConfig
+    avoid: AvoidConfig
+    view_half_rad: float  # half the rig's total horizontal field of view
+    course_prev: float | None = None
+    t_prev_ns: int | None = None
+    blocked_side: int = 0  # +1 right, -1 left, 0 not blocked
+    _memory: list[tuple[int, F64]] = field(default_factory=list)  # (capture ns, (N, 2) NE points)
+
+    def safe_speed(self, free_m: float) -> float:
+        """The speed from which the vehicle stops within ``free_m − stop_margin_m``: it reacts
+        after ``reaction_s``, then its velocity decays with time constant ``brake_tau_s``
+        (PX4's velocity loop is first order, MPC_XY_VEL_P_ACC ≈ 1/τ), so it travels
+        v·(t_r + τ) = free − margin."""
+        d = max(0.0, free_m - self.cfg.stop_margin_m)
+        return d / (self.cfg.reaction_s + self.cfg.brake_tau_s)
+
+    def candidates(self) -> F64:
+        span = max(0.0, self.view_half_rad - math.radians(self.cfg.view_margin_deg))
+        n = max(3, int(round(2 * math.degrees(span) / self.cfg.heading_step_deg)) + 1)
+        return np.linspace(-span, span, n)
+
+    def _remember(self, pts_fr: F64, position_ne: tuple[float, float], yaw: float, t_ns: int) -> F64:
+        """Add this frame's points to the memory; return the remembered points that the
+        cameras cannot see now, in the body frame."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        n0, e0 = position_ne
+        ne = np.stack([n0 + pts_fr[:, 0] * c - pts_fr[:, 1] * s, e0 + pts_fr[:, 0] * s + pts_fr[:, 1] * c], axis=1)
+        horizon = t_ns - int(self.cfg.memory_s * 1e9)
+        self._memory = [(t, p) for (t, p) in self._memory if horizon < t < t_ns]
+        old = np.concatenate([p for _t, p in self._memory]) if self._memory else np.zeros((0, 2))
+        self._memory.append((t_ns, ne))
+        if old.size == 0:
+            return old
+        dn, de = old[:, 0] - n0, old[:, 1] - e0
+        fwd, right = dn * c + de * s, -dn * s + de * c
+        az = np.arctan2(right, fwd)
+        rng = np.hypot(fwd, right)
+        in_view = (np.abs(az) < self.view_half_rad - math.radians(2.0)) & (rng > self.cfg.memory_near_m)
+        blind = ~in_view
+        return np.stack([fwd[blind], right[blind]], axis=1)
+
+    def step(
+        self,
+        points_fr: F64,
+        position_ne_m: tuple[float, float],
+        yaw_rad: float,
+        goal_ne_m: tuple[float, float],
+        t_ns: int,
+        velocity_ne_mps: tuple[float, float] | None = None,
+    ) -> CorridorCommand:
+        cfg, av = self.cfg, self.avoid
+        remembered = self._remember(points_fr, position_ne_m, yaw_rad, t_ns)
+        pts = np.concatenate([points_fr, remembered]) if remembered.size else points_fr
+        dn, de = goal_ne_m[0] - position_ne_m[0], goal_ne_m[1] - position_ne_m[1]
+        dist = math.hypot(dn, de)
+        psi_g = math.atan2(de, dn)
+        if self.course_prev is None:
+            self.course_prev = wrap_pi(yaw_rad)
+        dt_s = 0.1 if self.t_prev_ns is None else max(0.0, (t_ns - self.t_prev_ns) * 1e-9)
+        self.t_prev_ns = t_ns
+        cap = cfg.lookahead_m
+        cand = self.candidates()
+        th_goal = wrap_pi(psi_g - yaw_rad)
+        if abs(th_goal) <= cand[-1]:
+            cand = np.append(cand, th_goal)
+        need = min(cfg.required_free_m, max(dist, 0.5))
+        psi = wrap_pi_array(yaw_rad + cand)
+        # layers: the comfortable corridor first, then the normal one, then the squeeze
+        radii = sorted({cfg.comfort_radius_m, cfg.radius_m, cfg.min_radius_m}, reverse=True)
+        radius = radii[-1]
+        free = np.zeros_like(cand)
+        for r in radii:
+            free = free_distance(pts, cand, r, cfg.block_k, cap)
+            radius = r
+            if (free >= need).any():
+                break
+        feasible = free >= need
+        blocked = False
+        if feasible.any():
+            cost = np.abs(wrap_pi_array(psi - psi_g)) + cfg.switch_cost * np.abs(wrap_pi_array(psi - self.course_prev))
+            cost = np.where(feasible, cost, np.inf)
+            # exact ties: to the right (deterministic, documented)
+            order = np.lexsort((-cand, cost))
+            chosen = float(psi[order[0]])
+            self.blocked_side = 0
+        else:
+            best = float(np.max(free))
+            if best < cfg.blocked_free_m:
+                blocked = True
+                if self.blocked_side == 0:
+                    right = float(np.mean(free[cand > 0])) if (cand > 0).any() else 0.0
+                    left = float(np.mean(free[cand < 0])) if (cand < 0).any() else 0.0
+                    side_goal = 1 if th_goal >= 0 else -1
+                    self.blocked_side = side_goal if abs(right - left) < 1e-9 else (1 if right > left else -1)
+                chosen = wrap_pi(yaw_rad + self.blocked_side * math.radians(cfg.recover_turn_deg))
+            else:
+                cost = -free + 1e-3 * np.abs(wrap_pi_array(psi - psi_g))
+                chosen = float(psi[int(np.argmin(cost))])
+                self.blocked_side = 0
+        max_step = math.radians(cfg.yaw_rate_max_dps) * max(dt_s, 1e-3)
+        if blocked:
+            course = chosen
+        else:
+            course = wrap_pi(self.course_prev + float(np.clip(wrap_pi(chosen - self.course_prev), -max_step, max_step)))
+        self.course_prev = course
+        th_course = wrap_pi(course - yaw_rad)
+        free_course = float(free_distance(pts, np.array([th_course]), radius, cfg.block_k, cap)[0])
+        if abs(th_course) > self.view_half_rad:
+            free_course = min(free_course, cfg.blocked_free_m)  # not seen now: creep only
+        v = 0.0
+        if not blocked:
+            v = min(av.v_max_mps, self.safe_speed(free_course))
+            if velocity_ne_mps is not None and math.hypot(*velocity_ne_mps) > 0.3:
+                # the vehicle keeps flying its present velocity while it turns to the new
+                # course: that direction must be free enough to brake in, too
+                th_vel = wrap_pi(math.atan2(velocity_ne_mps[1], velocity_ne_mps[0]) - yaw_rad)
+                free_vel = float(free_distance(pts, np.array([th_vel]), cfg.min_radius_m, cfg.block_k, cap)[0])
+                v = min(v, self.safe_speed(free_vel))
+            if av.arrival_gain_per_s > 0:
+                v = min(v, av.arrival_gain_per_s * dist)
+        ahead = float(free_distance(pts, np.array([0.0]), cfg.radius_m, cfg.block_k, cap)[0])
+        span = max(1e-6, av.d_c_m - cfg.stop_margin_m)
+        p_coll = float(np.clip((av.d_c_m - ahead) / span, 0.0, 1.0))
+        return CorridorCommand(course, v, p_coll, chosen, free_course, blocked, int(pts.shape[0]))
+
+
+def wrap_pi_array(a: F64 | float) -> F64:
+    return (np.asarray(a, dtype=np.float64) + math.pi) % (2.0 * math.pi) - math.pi
