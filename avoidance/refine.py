@@ -14,11 +14,15 @@ Choices where the paper is open, each tested:
   superpixel is kept when at least ``min_coverage`` of its pixels have stereo depth and
   the stereo variation std/mean ≤ ``max_rel_spread``. The point is (mean mono, mean
   stereo) over those pixels (means: O(pixels) with bincount, see the benchmark).
-* 50 % rule: a point is an outlier when the mono depth, mapped by a robust preliminary
-  fit of this frame (Theil–Sen), deviates from the stereo depth by more than 50 % of the
-  stereo depth. (Raw mono is only defined up to an affine map, so it has to be mapped
-  before it can be compared; Theil–Sen keeps the gate from being steered by the outliers
-  it is meant to remove.)
+* Far points are dropped on the mono side: a point whose mono depth, mapped by the filter's
+  current (s, t) and by this frame's Theil–Sen line, lies beyond ``max_depth_m`` for both. Selecting on the dependent variable (the stereo depth) would flatten the
+  slope (s too small, t too large); selecting on the independent one does not bias OLS.
+* 50 % rule: a point is an outlier when the mono depth, mapped by a seed line, deviates
+  from the stereo depth by more than 50 % of the stereo depth. (Raw mono is only defined up
+  to an affine map, so it has to be mapped before it can be compared.) Two seeds are tried,
+  the filter's current (s, t) and this frame's Theil–Sen line; Theil–Sen wins when it keeps
+  at least 25 % more points than the prior: a wrong prior cannot lock itself in, and
+  Theil–Sen's 29 % breakdown point does not bind while the prior is good. The OLS fit then re-selects its inliers.
 * Poor fits are skipped too (s, t held exactly): an OLS line whose R² on the inliers is
   below ``min_r2``. At 160x120 the 10 cm baseline measures far things badly (a tree at
   12 m or the white sky comes out at 6-9 m) and the near points often span little depth,
@@ -26,7 +30,9 @@ Choices where the paper is open, each tested:
   (every depth "6 m"), which blinds the avoidance. Such a frame carries no scale
   information, so it must not move the filter.
 * First-order filter with time constant τ on capture time:
-  ``x ← x + (1 − e^(−Δt/τ))·(x_new − x)``; the first accepted update initialises it.
+  ``x ← x + (1 − e^(−Δt/τ))·(x_new − x)``; the first accepted update initialises it. Δt is
+  the time since the previous FRAME (skipped ones included), so an update after a run of
+  skips moves the state by one frame's share, never replaces it.
 """
 
 from __future__ import annotations
@@ -54,16 +60,18 @@ class UpdateResult:
     reason: str  # "updated" or why the update was skipped
 
 
-def ols_fit(x: F64, y: F64) -> tuple[float, float] | None:
-    """OLS slope and intercept of y on x, None when degenerate or non-finite."""
-    n = float(x.size)
-    if n < 2:
+def ols_fit(x: F64, y: F64, w: F64 | None = None) -> tuple[float, float] | None:
+    """(Weighted) least-squares slope and intercept of y on x, None when degenerate or
+    non-finite. With weights the sums are weighted sums (n becomes Σw)."""
+    if x.size < 2:
         return None
+    ww = np.ones_like(x) if w is None else np.asarray(w, dtype=np.float64)
     with np.errstate(all="ignore"):
-        sx, sy = float(np.sum(x)), float(np.sum(y))
-        sxx, sxy = float(np.sum(x * x)), float(np.sum(x * y))
+        n = float(np.sum(ww))
+        sx, sy = float(np.sum(ww * x)), float(np.sum(ww * y))
+        sxx, sxy = float(np.sum(ww * x * x)), float(np.sum(ww * x * y))
         denom = n * sxx - sx * sx
-    if not all(math.isfinite(v) for v in (sx, sy, sxx, sxy, denom)):
+    if not all(math.isfinite(v) for v in (n, sx, sy, sxx, sxy, denom)) or n <= 0.0:
         return None
     if denom <= 1e-9 * n * sxx or denom <= 0.0:
         return None
@@ -91,6 +99,10 @@ class ScaleOffsetFilter:
         self.initialised = False
         self._last_ns: int | None = None
 
+    def _weights(self, depth_m: F64) -> F64:
+        p = self.cfg.weight_power
+        return np.ones_like(depth_m) if p == 0 else np.maximum(depth_m, self.cfg.weight_ref_m) ** (-p)
+
     def _skip(self, n: int, n_in: int, reason: str) -> UpdateResult:
         return UpdateResult(self.scale, self.offset_m, n, n_in, False, reason)
 
@@ -103,29 +115,53 @@ class ScaleOffsetFilter:
             ok = np.isfinite(x) & np.isfinite(y) & (x > 0) & (y > 0) & (np.abs(x) < 1e6) & (np.abs(y) < 1e6)
         x, y = x[ok], y[ok]
         n = int(x.size)
+        # the filter's clock is the frame's capture time, skipped frames included: a frame
+        # accepted after a run of skips moves the state by one frame's share, not all of it
+        prev_ns = self._last_ns
+        if self.initialised:
+            self._last_ns = time_ns
         if n < self.cfg.min_points:
             return self._skip(n, 0, f"n={n} < threshold {self.cfg.min_points}")
         if float(np.ptp(x)) <= 1e-9 * float(np.max(np.abs(x))):
             return self._skip(n, 0, "degenerate: mono depths all equal")
-        inl = None
+        # far points: selected on the INDEPENDENT variable (mono mapped by the prior, or by a
+        # robust fit of this frame before the first update). Cutting on the stereo depth
+        # itself (the dependent variable) flattens the slope: s too small, t too large.
+        # Both the prior and this frame's line nominate near points, so a wrong prior that
+        # maps everything beyond max_depth_m cannot starve the filter for ever.
+        ts_all = _theil_sen(x, y)
+        if ts_all is None and not self.initialised:
+            return self._skip(n, 0, "no robust preliminary fit")
+        near = np.zeros(x.shape, dtype=bool)
+        for line in ([(self.scale, self.offset_m)] if self.initialised else []) + ([ts_all] if ts_all else []):
+            near |= line[0] * x + line[1] <= self.cfg.max_depth_m
+        if int(near.sum()) < self.cfg.min_points:
+            return self._skip(n, 0, f"n={int(near.sum())} near points < threshold {self.cfg.min_points}")
+        x, y = x[near], y[near]
+        # inlier gate (the paper's 50 % rule): seeded from the prior AND from this frame's
+        # Theil-Sen line; Theil-Sen wins only when it keeps a quarter more points than the
+        # prior, so a wrong prior cannot lock itself in, and Theil-Sen's 29 % breakdown point
+        # does not bind while the prior is good
+        ts_near = _theil_sen(x, y)
+        g_ts = None if ts_near is None else np.abs(ts_near[0] * x + ts_near[1] - y) <= self.cfg.outlier_rel * y
+        inl = g_ts
         if self.initialised:
-            # a filter has a prior: the points that agree with the current s, t (the paper's
-            # 50 % rule, with the refined mono depth) start the fit; Theil-Sen breaks down
-            # near 29 % outliers, the prior does not
-            prior = np.abs(self.scale * x + self.offset_m - y) <= self.cfg.outlier_rel * y
-            if int(prior.sum()) >= self.cfg.min_points:
-                inl = prior
+            g_prior = np.abs(self.scale * x + self.offset_m - y) <= self.cfg.outlier_rel * y
+            if g_ts is None or int(g_ts.sum()) < 1.25 * int(g_prior.sum()):
+                inl = g_prior
         if inl is None:
-            with np.errstate(all="ignore"):
-                s0, t0, _lo, _hi = theilslopes(y, x)
-            if not (math.isfinite(s0) and math.isfinite(t0)) or s0 <= 0:
-                return self._skip(n, 0, "no robust preliminary fit")
-            inl = np.abs(s0 * x + t0 - y) <= self.cfg.outlier_rel * y
+            return self._skip(n, 0, "no robust preliminary fit")
+        # stereo depth error grows as d^2 (a disparity error of a fraction of a pixel), so a
+        # far point is worth far less than a near one: weights 1/d^p with d the seed line's
+        # depth (a function of mono only, so the weights do not select on the stereo value)
+        seed = (self.scale, self.offset_m) if inl is not g_ts or ts_near is None else ts_near
+        seed = seed if seed[0] > 0 else (1.0, 0.0)
+        wts = self._weights(seed[0] * x + seed[1])
         xi, yi = x[inl], y[inl]
         n_in = int(xi.size)
         if n_in < self.cfg.min_points:
             return self._skip(n, n_in, f"inliers n={n_in} < threshold {self.cfg.min_points}")
-        fit = ols_fit(xi, yi)
+        fit = ols_fit(xi, yi, wts[inl])
         if fit is None:
             return self._skip(n, n_in, "degenerate denominator")
         # re-selection with the OLS fit itself (up to 3 times) (the preliminary Theil-Sen line can let
@@ -134,7 +170,7 @@ class ScaleOffsetFilter:
             inl2 = np.abs(fit[0] * x + fit[1] - y) <= self.cfg.outlier_rel * y
             if int(inl2.sum()) < self.cfg.min_points or np.array_equal(inl2, inl):
                 break
-            fit2 = ols_fit(x[inl2], y[inl2])
+            fit2 = ols_fit(x[inl2], y[inl2], wts[inl2])
             if fit2 is None:
                 break
             fit, inl, xi, yi, n_in = fit2, inl2, x[inl2], y[inl2], int(inl2.sum())
@@ -145,11 +181,11 @@ class ScaleOffsetFilter:
         (smin, smax), (tmin, tmax) = self.cfg.scale_bounds, self.cfg.offset_bounds_m
         if not (smin <= s <= smax and tmin <= t <= tmax):
             return self._skip(n, n_in, f"fit s={s:.3g}, t={t:.3g} outside bounds")
-        if not self.initialised or self._last_ns is None:
+        if not self.initialised or prev_ns is None:
             self.scale, self.offset_m = s, t
             self.initialised = True
         else:
-            dt = max(0.0, (time_ns - self._last_ns) * 1e-9)
+            dt = max(0.0, (time_ns - prev_ns) * 1e-9)
             tau = self.cfg.time_constant_s
             a = 1.0 if tau <= 0.0 else 1.0 - math.exp(-dt / tau)
             self.scale += a * (s - self.scale)
@@ -159,6 +195,17 @@ class ScaleOffsetFilter:
 
     def apply(self, mono: NDArray[np.floating]) -> NDArray[np.float32]:
         return (self.scale * np.asarray(mono, dtype=np.float32) + self.offset_m).astype(np.float32)
+
+
+def _theil_sen(x: F64, y: F64) -> tuple[float, float] | None:
+    """Theil-Sen slope and intercept of y on x; None when undefined or not increasing."""
+    if x.size < 2:
+        return None
+    with np.errstate(all="ignore"):
+        s0, t0, _lo, _hi = theilslopes(y, x)
+    if not (math.isfinite(s0) and math.isfinite(t0)) or s0 <= 0:
+        return None
+    return float(s0), float(t0)
 
 
 def reliable_points(
@@ -176,7 +223,10 @@ def reliable_points(
     """
     shape = (labels.shape[0], labels.shape[1])
     mono_g, stereo_g = to_grid(mono, shape), to_grid(stereo, shape)
-    valid = np.isfinite(stereo_g) & (stereo_g > 0) & (stereo_g < cfg.max_depth_m) & np.isfinite(mono_g)
+    # far points are dropped by the filter on the mono side (no selection on the stereo
+    # value); only stereo beyond twice that range, where nothing can be an inlier, is
+    # left out here so it does not spoil a superpixel's spread
+    valid = np.isfinite(stereo_g) & (stereo_g > 0) & (stereo_g < 2.0 * cfg.max_depth_m) & np.isfinite(mono_g)
     total = np.bincount(labels.ravel(), minlength=n_labels)
     cnt, mean, std = group_stats(labels, stereo_g, valid, n_labels)
     _c, m_mean, _s = group_stats(labels, mono_g, valid, n_labels)

@@ -129,9 +129,14 @@ def test_poor_fit_is_skipped_and_holds_exactly() -> None:
     assert r.updated
     s, t = f.scale, f.offset_m
     # stereo saturated at ~6 m whatever the mono says (far trees, sky): no correlation
-    xf = rng.uniform(1.0, 30.0, 60)
+    xf = rng.uniform(1.0, 5.0, 60)
     r = f.update(xf, 5.5 + 0.02 * xf + rng.normal(0.0, 0.4, 60), 100_000_000)
     assert not r.updated and "R^2" in r.reason
+    assert (f.scale, f.offset_m) == (s, t)
+    # the same stereo, but mono says everything is beyond max_depth_m: held too
+    xfar = rng.uniform(8.0, 30.0, 60)
+    r = f.update(xfar, 5.5 + 0.02 * xfar + rng.normal(0.0, 0.4, 60), 200_000_000)
+    assert not r.updated
     assert (f.scale, f.offset_m) == (s, t)
 
 
