@@ -47,6 +47,28 @@ def check_goal(record: Any, within_s: float | None = None) -> list[str]:
     return []
 
 
+def left_field(record: Any, size_m: tuple[float, float]) -> bool:
+    """Whether the true path ever left the world rectangle ``size_m`` centred on the origin
+    (ENU), i.e. the vehicle flew around the obstacles instead of through them."""
+    if len(record.t_ns) == 0:
+        return False
+    xy = np.asarray(record.truth_position_enu, dtype=float)[:, :2]
+    half = np.asarray(size_m, dtype=float) / 2.0
+    return bool(np.any(np.abs(xy) > half))
+
+
+def path_ratio(record: Any) -> float | None:
+    """True path length over the straight start-goal distance (None when undefined)."""
+    start, goal = record.summary.get("start_enu"), record.summary.get("goal_enu")
+    if not start or not goal or len(record.t_ns) < 2:
+        return None
+    straight = float(np.hypot(goal[0] - start[0], goal[1] - start[1]))
+    if straight <= 0:
+        return None
+    xy = np.asarray(record.truth_position_enu, dtype=float)[:, :2]
+    return float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1)) / straight)
+
+
 def check_clearance(record: Any, min_m: float) -> list[str]:
     """The minimum distance to any obstacle never fell below ``min_m``."""
     c = np.asarray(record.min_clearance_m, dtype=float)

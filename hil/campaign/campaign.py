@@ -133,6 +133,8 @@ def summarize_variant(outcomes: list[dict[str, Any]], confidence: float = 0.95, 
         "goal": Rate.of(sum(1 for o in flown if o.get("goal_reached")), n, confidence).as_dict(),
         "time_to_goal_s": _dist([float(o["time_to_goal_s"]) for o in flown if o.get("time_to_goal_s") is not None]),
         "min_clearance_m": _dist([float(o["min_clearance_m"]) for o in flown if o.get("min_clearance_m") is not None]),
+        "left_field": Rate.of(sum(1 for o in flown if o.get("left_field")), n, confidence).as_dict(),
+        "path_ratio": _dist([float(o["path_ratio"]) for o in flown if o.get("path_ratio") is not None]),
         "worst": [
             {"index": o["index"], "seed": o["seed"], "collision": o.get("collision"), "goal_reached": o.get("goal_reached"),
              "min_clearance_m": _r(o.get("min_clearance_m")), "error": o.get("error"), "failures": o.get("failures", []),

@@ -31,15 +31,19 @@ def markdown_table(table: dict[str, Any]) -> str:
     conf = 95
     rows = [
         f"| variant | flights | harness errors | collision rate [{conf} % CI] | success rate [{conf} % CI] "
-        "| goal reached | time to goal median / p95 (s) | min clearance median / min (m) |",
-        "| --- | ---: | ---: | --- | --- | --- | --- | --- |",
+        "| goal reached | time to goal median / p95 (s) | min clearance median / min (m) "
+        "| left the field | path / straight median |",
+        "| --- | ---: | ---: | --- | --- | --- | --- | --- | --- | ---: |",
     ]
     for name, v in table["variants"].items():
         ttg, clr = v["time_to_goal_s"], v["min_clearance_m"]
+        left = rate_of(v["left_field"]).format() if "left_field" in v else "–"
+        ratio = _fmt(v["path_ratio"]["median"]) if "path_ratio" in v else "–"
         rows.append(
             f"| {name} | {v['flights']} | {v['harness_errors']} | {rate_of(v['collision']).format()} "
             f"| {rate_of(v['success']).format()} | {rate_of(v['goal']).format()} "
-            f"| {_fmt(ttg['median'])} / {_fmt(ttg['p95'])} | {_fmt(clr['median'])} / {_fmt(clr['min'])} |"
+            f"| {_fmt(ttg['median'])} / {_fmt(ttg['p95'])} | {_fmt(clr['median'])} / {_fmt(clr['min'])} "
+            f"| {left} | {ratio} |"
         )
     return "\n".join(rows) + "\n"
 
