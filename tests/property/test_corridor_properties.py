@@ -1,0 +1,169 @@
+"""Properties of the corridor law (avoidance/corridor.py) and of the refinement filter
+across runs of skipped updates.
+
+The scene is a set of trunks (circles) in the body frame, sampled as the points a depth
+camera sees on their near surfaces; the goal is straight ahead unless a test says else.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, example, given, settings
+from hypothesis import strategies as st
+
+from avoidance.config import AvoidConfig, CorridorConfig, RefineConfig, load_config
+from avoidance.corridor import CorridorPlanner, free_distance, points_from_depth
+from avoidance.refine import ScaleOffsetFilter
+
+FAST = settings(max_examples=60, deadline=None)
+SHIPPED = load_config()
+CC: CorridorConfig = SHIPPED.corridor
+AV: AvoidConfig = SHIPPED.avoid
+VIEW_HALF = math.radians(56.0)  # the sim rig: 112 deg in all
+
+
+def trunk_points(fwd_m: float, right_m: float, radius_m: float, n: int = 24) -> np.ndarray:
+    """Points on the half of a trunk's surface that faces the vehicle (forward, right)."""
+    c = np.array([fwd_m, right_m])
+    toward = -c / max(float(np.linalg.norm(c)), 1e-9)
+    base = math.atan2(toward[1], toward[0])
+    a = base + np.linspace(-math.pi / 2, math.pi / 2, n)
+    return np.stack([fwd_m + radius_m * np.cos(a), right_m + radius_m * np.sin(a)], axis=1)
+
+
+def planner() -> CorridorPlanner:
+    return CorridorPlanner(CC, AV, VIEW_HALF)
+
+
+def fly_one(points: np.ndarray, goal_ne: tuple[float, float] = (20.0, 0.0), yaw: float = 0.0):
+    """One step at the origin, heading north (NED), with the given body-frame points."""
+    return planner().step(points, (0.0, 0.0), yaw, goal_ne, 1_000_000_000)
+
+
+@FAST
+@given(
+    st.floats(0.6, 8.0), st.floats(0.3, 0.95), st.floats(-40.0, 40.0), st.floats(0.1, 0.4)
+)
+def test_p_coll_never_decreases_when_an_obstacle_comes_nearer(range_m: float, k: float, bearing_deg: float,
+                                                             radius_m: float) -> None:
+    b = math.radians(bearing_deg)
+    far = trunk_points(range_m * math.cos(b), range_m * math.sin(b), radius_m)
+    near_r = max(radius_m + 0.05, k * range_m)
+    near = trunk_points(near_r * math.cos(b), near_r * math.sin(b), radius_m)
+    assert fly_one(near).p_coll >= fly_one(far).p_coll - 1e-12
+
+
+@FAST
+@given(st.floats(0.8, 3.5), st.floats(0.05, 0.35), st.floats(-0.1, 0.1))
+@example(d=1.0, radius=0.05, lateral=0.0)  # a 10 cm pole 1 m ahead (p_coll 0.04 under the paper's law)
+@example(d=1.0, radius=0.15, lateral=0.0)  # a 30 cm trunk 1 m ahead (v_d 1.4 m/s under the paper's law)
+def test_an_obstacle_inside_d_c_straight_ahead_brakes_or_steers(d: float, radius: float, lateral: float) -> None:
+    """A trunk whose surface is nearer than d_c straight ahead: the command either steers
+    the course at least 10 deg away or flies at most half of V_max."""
+    cmd = fly_one(trunk_points(d + radius, lateral, radius))
+    steer_deg = abs(math.degrees(cmd.chosen_rad))
+    assert steer_deg >= 10.0 or cmd.speed_mps <= 0.5 * AV.v_max_mps
+    # and what it flies is free of the trunk: the commanded course has room to stop
+    if cmd.speed_mps > 0:
+        assert cmd.free_m >= cmd.speed_mps * (CC.reaction_s + CC.brake_tau_s) + CC.stop_margin_m - 1e-9
+
+
+@FAST
+@given(
+    st.lists(st.tuples(st.floats(0.8, 9.0), st.floats(-5.0, 5.0), st.floats(0.1, 0.4)), min_size=0, max_size=8),
+    st.floats(-30.0, 30.0),
+)
+def test_mirrored_scene_gives_mirrored_command(trunks: list[tuple[float, float, float]], goal_deg: float) -> None:
+    pts = [trunk_points(f, r, rad) for f, r, rad in trunks]
+    p = np.concatenate(pts) if pts else np.zeros((0, 2))
+    g = math.radians(goal_deg)
+    goal = (20.0 * math.cos(g), 20.0 * math.sin(g))
+    a = fly_one(p, goal)
+    mp = p * np.array([1.0, -1.0])
+    b = fly_one(mp, (goal[0], -goal[1]))
+    # exact ties (a symmetric scene) are broken to the right on purpose: skip them
+    assume(not (abs(a.chosen_rad + b.chosen_rad) > 1e-6 and abs(abs(a.chosen_rad) - abs(b.chosen_rad)) < 1e-6))
+    assert b.chosen_rad == pytest.approx(-a.chosen_rad, abs=1e-9)
+    assert b.course_rad == pytest.approx(-a.course_rad, abs=1e-9)
+    assert b.speed_mps == pytest.approx(a.speed_mps, abs=1e-9)
+    assert b.p_coll == pytest.approx(a.p_coll, abs=1e-12)
+
+
+def test_a_trunk_dead_ahead_is_passed_on_a_side() -> None:
+    """The paper's law gives δ_t < 1 deg here (its two cameras' terms cancel)."""
+    cmd = fly_one(trunk_points(2.0, 0.0, 0.25))
+    assert abs(math.degrees(cmd.chosen_rad)) >= 10.0
+    # the chosen side's corridor is free well past the trunk
+    assert free_distance(trunk_points(2.0, 0.0, 0.25), np.array([cmd.chosen_rad]), CC.radius_m, CC.block_k, 8.0)[0] >= 3.0
+
+
+def test_blocked_vehicle_stops_and_turns_toward_the_freer_side() -> None:
+    # a wall 0.9 m ahead across the whole view, open to the right beyond it
+    ys = np.linspace(-4.0, 4.0, 200)
+    wall = np.stack([np.full_like(ys, 0.9), ys], axis=1)
+    wall = wall[wall[:, 1] < 2.0]  # the right end is open
+    pl = planner()
+    cmd = pl.step(wall, (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000)
+    assert cmd.blocked and cmd.speed_mps == 0.0
+    assert cmd.course_rad > 0.0  # turns right, toward the open end
+    # and keeps turning the same way while still blocked
+    cmd2 = pl.step(wall, (0.0, 0.0), 0.0, (20.0, 0.0), 1_100_000_000)
+    assert cmd2.blocked and cmd2.course_rad > 0.0
+
+
+def test_a_remembered_trunk_beside_the_vehicle_blocks_a_turn_into_it() -> None:
+    pl = planner()
+    # first frame: a trunk ahead-right at 2 m, 45 deg (in view)
+    tr = trunk_points(1.4, 1.4, 0.25)
+    pl.step(tr, (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000)
+    # the vehicle flew on 1.3 m; the trunk is now 85 deg right, outside the view: not seen
+    cmd = pl.step(np.zeros((0, 2)), (1.3, 0.0), 0.0, (1.3, 20.0), 1_200_000_000)
+    # the goal is due right, but the remembered trunk blocks the corridor there
+    assert abs(math.degrees(cmd.chosen_rad) - 90.0) > 5.0
+
+
+def test_refined_depth_at_or_below_zero_is_near_not_far() -> None:
+    from avoidance.calibration import RigCalibration, pixel_rays
+    from avoidance.corridor import CameraRays
+
+    calib = RigCalibration.symmetric(160, 120, 82.0, 15.0, 0.10)
+    cam = calib.camera(0)
+    rays = pixel_rays(cam, 160, 120) @ cam.R_body_camera.T
+    cr = CameraRays(rays, np.asarray(cam.t_body_camera), 1)
+    depth = np.full((120, 160), 30.0, dtype=np.float32)
+    depth[:, 70:80] = -0.5  # the fit maps these pixels below zero
+    pts = points_from_depth(depth, cr, 1.5, CC)
+    assert len(pts) > 0 and float(np.min(np.hypot(pts[:, 0], pts[:, 1]))) < 0.3
+
+
+@FAST
+@given(st.integers(0, 2**31), st.integers(1, 40), st.floats(0.5, 3.0), st.floats(-1.0, 1.0))
+def test_filter_stays_bounded_across_runs_of_skipped_updates(seed: int, skips: int, s: float, t: float) -> None:
+    """After any run of skipped frames, one accepted frame moves (s, t) by at most one
+    frame's filter share toward the new fit, and never outside the configured bounds."""
+    cfg = RefineConfig(min_points=8, time_constant_s=1.0)
+    rng = np.random.default_rng(seed)
+    f = ScaleOffsetFilter(cfg)
+    x = rng.uniform(0.5, 3.0, 60)
+    assert f.update(x, 1.7 * x + 0.6, 0).updated
+    held = (f.scale, f.offset_m)
+    ns = 0
+    for _ in range(skips):
+        ns += 100_000_000
+        r = f.update(x[:3], x[:3], ns)  # too few points: skipped, held exactly
+        assert not r.updated and (f.scale, f.offset_m) == held
+    ns += 100_000_000
+    y = s * x + t
+    ok = y > 0
+    assume(int(ok.sum()) >= 8)
+    prev = (f.scale, f.offset_m)
+    r = f.update(x[ok], y[ok], ns)
+    share = 1.0 - math.exp(-0.1 / cfg.time_constant_s)
+    if r.updated:
+        assert abs(f.scale - prev[0]) <= share * abs(s - prev[0]) + 1e-9
+        assert abs(f.offset_m - prev[1]) <= share * abs(t - prev[1]) + 1e-9
+    lo, hi = cfg.scale_bounds
+    assert lo <= f.scale <= hi and math.isfinite(f.offset_m)
