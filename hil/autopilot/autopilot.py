@@ -44,11 +44,12 @@ from hil.autopilot.control import (
     RateController,
     Setpoint,
 )
-from hil.autopilot.errors import LinkError, ParamError
+from hil.autopilot.errors import LinkError
 from hil.autopilot.estimator import Estimate, Estimator
 from hil.autopilot.link import UdpLink
 from hil.autopilot.modes import SET_MODE_AUTO_SUBS, MainMode, mode_from_base_mode, mode_from_ids
-from hil.autopilot.params import SPEC_BY_NAME, Params
+from hil.autopilot.params import Params
+from hil.autopilot.paramserver import ParamServer
 from hil.autopilot.tlog import TlogWriter
 from vehicle import frames
 
@@ -127,6 +128,10 @@ class Autopilot:
         self.hover_thrust = float(qp.hover_command)
         self.est = Estimator()
         self.commander = Commander(self.params, config.boot_mode, self._emit)
+        self.param_server = ParamServer(
+            self.params, config.system_id, config.component_id, lambda text, sev: self._emit(self.time_ns, text, sev),
+            self.counters,
+        )
         self.pos_ctl = PositionController(self.hover_thrust)
         self.att_ctl = AttitudeController()
         self.rate_ctl = RateController()
@@ -649,13 +654,8 @@ class Autopilot:
                 self._handle_attitude_target(msg)
         elif mtype == "SET_MODE":
             self._handle_set_mode_message(link, msg)
-        elif mtype == "PARAM_REQUEST_LIST":
-            for i, name in enumerate(self.params):
-                link.send(self._param_value(name, i))
-        elif mtype == "PARAM_REQUEST_READ":
-            self._handle_param_read(link, msg)
-        elif mtype == "PARAM_SET":
-            self._handle_param_set(link, msg)
+        elif mtype in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            self.param_server.handle(link, msg, mtype)
         elif mtype == "TIMESYNC":
             if int(msg.tc1) == 0:
                 link.send(M.MAVLink_timesync_message(self.time_ns, int(msg.ts1)))
@@ -671,43 +671,6 @@ class Autopilot:
             return True
         self.counters["other_target"] += 1
         return False
-
-    # --- parameters
-    def _param_value(self, name: str, index: int | None = None) -> MAVLink_message:
-        spec = SPEC_BY_NAME[name]
-        idx = self.params.index(name) if index is None else index
-        return M.MAVLink_param_value_message(
-            name.encode(), tm.param_wire_value(self.params[name], spec.type), spec.type, len(self.params), idx
-        )
-
-    def _handle_param_read(self, link: UdpLink, msg: MAVLink_message) -> None:
-        idx = int(msg.param_index)
-        if idx >= 0:
-            if idx >= len(self.params):
-                self.counters["invalid_fields"] += 1
-                return
-            link.send(self._param_value(self.params.name_at(idx), idx))
-            return
-        name = _param_name(msg.param_id)
-        if name not in SPEC_BY_NAME:
-            self.counters["invalid_fields"] += 1
-            return
-        link.send(self._param_value(name))
-
-    def _handle_param_set(self, link: UdpLink, msg: MAVLink_message) -> None:
-        name = _param_name(msg.param_id)
-        spec = SPEC_BY_NAME.get(name)
-        if spec is None:
-            self.counters["invalid_fields"] += 1
-            self._emit(self.time_ns, f"Param set refused: unknown {name[:16]}", SEV_WARNING)
-            return
-        try:
-            value = tm.param_from_wire(float(msg.param_value), int(msg.param_type))
-            self.params.set(name, value, int(msg.param_type))
-        except ParamError as exc:
-            self.counters["invalid_fields"] += 1
-            self._emit(self.time_ns, f"Param set refused: {exc}", SEV_WARNING)
-        link.send(self._param_value(name))  # PX4 answers with the (possibly unchanged) value
 
     # --- offboard setpoints
     def _handle_setpoint(self, msg: MAVLink_message) -> None:
@@ -1099,10 +1062,3 @@ class Autopilot:
                 self._stuck[UNIT_MOTOR] = inst
             self._emit(t, f"Failure injected: unit {unit} type {ftype}", SEV_WARNING)
         return ACCEPTED
-
-
-def _param_name(raw: Any) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", errors="replace")
-    return str(raw).split("\x00", 1)[0][:16]
-

@@ -88,6 +88,24 @@ SPECS: tuple[ParamSpec, ...] = (
     _i("SYS_FAILURE_EN", 0, 0, 1, "enable MAV_CMD_INJECT_FAILURE"),
     _i("MAV_SYS_ID", 1, 1, 250, "MAVLink system id (read at start)"),
     _i("MAV_COMP_ID", 1, 1, 250, "MAVLink component id (read at start)"),
+    # Read by MAVSDK / QGroundControl / MAVROS on connect; present with PX4 SITL's values,
+    # not acted on by the emulator.
+    _i("SYS_HITL", 0, -1, 2, "HITL mode (not acted on)"),
+    _i("SYS_AUTOSTART", 10015, 0, 9999999, "airframe id (SITL quadrotor; not acted on)"),
+    _i("MAV_TYPE", 2, 0, 22, "MAV_TYPE (2: quadrotor; not acted on)"),
+    _i("MAV_PROTO_VER", 0, 0, 2, "0: MAVLink 1 until the peer speaks 2 (the emulator's behaviour)"),
+    _i("SYS_HAS_MAG", 1, 0, 4, "magnetometers (the emulator's heading sensor stands in)"),
+    _i("COM_RC_IN_MODE", 3, 0, 4, "manual control input source (no RC is modelled)"),
+    _f("COM_RC_LOSS_T", 0.5, 0.0, 35.0, "RC loss timeout (s; no RC is modelled)"),
+    _i("COM_DL_LOSS_T", 10, 5, 300, "data-link loss timeout (s; not reproduced)"),
+    _i("NAV_DLL_ACT", 0, 0, 6, "data-link loss action (not reproduced)"),
+    _i("NAV_RCL_ACT", 2, 0, 6, "RC loss action (not reproduced)"),
+    _i("COM_ARM_WO_GPS", 1, 0, 2, "arming without GPS (not acted on: the emulator needs a position)"),
+    _i("GF_ACTION", 2, 0, 5, "geofence action (no geofence)"),
+    _f("MPC_XY_CRUISE", 5.0, 3.0, 20.0, "horizontal cruise speed in auto modes (m/s; not acted on)"),
+    _f("MPC_LAND_ALT1", 10.0, 0.0, 122.0, "altitude to start slowing the descent (m; not acted on)"),
+    _f("MPC_LAND_ALT2", 5.0, 0.0, 122.0, "altitude of MPC_LAND_SPEED (m; not acted on)"),
+    _f("RTL_LAND_DELAY", 0.0, -1.0, 300.0, "RTL loiter before landing (s; not acted on)"),
 )
 
 SPEC_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in SPECS}
@@ -120,8 +138,11 @@ class Params(Mapping[str, float]):
             raise ParamError(f"parameter index {index} out of range 0..{len(names) - 1}")
         return names[index]
 
-    def set(self, name: str, value: float, param_type: int | None = None) -> float:
-        """Set ``name``; raise ParamError (naming what was wrong) on a wrong name, type or range."""
+    def set(self, name: str, value: float, param_type: int | None = None, check_range: bool = True) -> float:
+        """Set ``name``; raise ParamError (naming what was wrong) on a wrong name, type or range.
+
+        ``check_range=False`` is PARAM_SET over MAVLink: PX4's ``param_set`` does not enforce
+        the documented range (values must still be finite, INT32 ones integral)."""
         spec = SPEC_BY_NAME.get(name)
         if spec is None:
             raise ParamError(f"unknown parameter {name!r}")
@@ -135,7 +156,7 @@ class Params(Mapping[str, float]):
             raise ParamError(f"parameter {name}: value {value!r} is not finite")
         if spec.type == INT32 and v != int(v):
             raise ParamError(f"parameter {name}: value {value!r} is not an integer")
-        if not spec.min <= v <= spec.max:
+        if check_range and not spec.min <= v <= spec.max:
             raise ParamError(f"parameter {name}: value {v} out of range [{spec.min}, {spec.max}]")
         self._values[name] = v
         self.version += 1

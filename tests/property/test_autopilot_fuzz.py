@@ -80,9 +80,9 @@ def rig() -> Iterator[tuple[Simulation, Autopilot, LockstepClient]]:
 
 def check_invariants(ap: Autopilot) -> None:
     assert ap.mode in FLYABLE_MODES
-    for name, value in ap.params.items():
+    for name, value in ap.params.items():  # PX4 does not enforce ranges on PARAM_SET
         spec = SPEC_BY_NAME[name]
-        assert spec.min <= value <= spec.max and math.isfinite(value)
+        assert math.isfinite(value) and (spec.type != M.MAV_PARAM_TYPE_INT32 or value == int(value))
     ap.step()
     assert np.all(np.isfinite(ap.motor_cmd)) and np.all((ap.motor_cmd >= 0) & (ap.motor_cmd <= 1))
     assert np.all(np.isfinite(ap.estimate.position_ned))
@@ -132,8 +132,9 @@ def test_nan_and_out_of_range_fields_change_nothing(rig: Any, data: st.DataObjec
     elif kind == "mode_int":
         msg = M.MAVLink_command_int_message(1, 1, M.MAV_FRAME_GLOBAL, M.MAV_CMD_DO_SET_MODE, 0, 0, 1, nan, 2, 0, 0, 0, 0)
     elif kind == "param":
-        name = data.draw(st.sampled_from(sorted(SPEC_BY_NAME)))
-        msg = M.MAVLink_param_set_message(1, 1, name.encode(), nan, SPEC_BY_NAME[name].type)
+        name = data.draw(st.sampled_from(sorted(n for n, sp in SPEC_BY_NAME.items() if sp.type == M.MAV_PARAM_TYPE_REAL32)))
+        bad = nan if not math.isfinite(nan) else math.inf  # PX4 takes any finite value (no range check)
+        msg = M.MAVLink_param_set_message(1, 1, name.encode(), bad, SPEC_BY_NAME[name].type)
     elif kind == "setpoint":
         used = {0b0000_1101_1111_1000: (0, 1, 2), 0b0000_1101_1100_0111: (3, 4, 5), 0b0000_1001_1100_0111: (3, 4, 5, 9),
                 0b0000_1100_0011_1111: (6, 7, 8)}

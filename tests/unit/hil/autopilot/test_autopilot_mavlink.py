@@ -80,6 +80,8 @@ def test_param_protocol(make_ap: Factory) -> None:
     c.send(M.MAVLink_param_request_list_message(1, 1))
     c.service()
     values = [m for m in c.received if m.get_type() == "PARAM_VALUE"]
+    assert values[0].param_id == "_HASH_CHECK" and values[0].param_index == 0xFFFF  # PX4 sends the hash first (-1)
+    values = values[1:]
     assert len(values) == len(ap.params) == values[0].param_count
     assert sorted(v.param_index for v in values) == list(range(len(ap.params)))
     c.send(M.MAVLink_param_request_read_message(1, 1, b"MPC_TKO_SPEED", -1))
@@ -91,14 +93,15 @@ def test_param_protocol(make_ap: Factory) -> None:
     # int set, PX4 byte-wise encoding
     pv = c.set_param("COM_OBL_RC_ACT", param_wire_value(4, M.MAV_PARAM_TYPE_INT32), M.MAV_PARAM_TYPE_INT32)
     assert pv is not None and ap.params["COM_OBL_RC_ACT"] == 4
-    # refused: wrong type, out of range, NaN -> PARAM_VALUE with the unchanged value
+    # wrong type: PX4's "[pm] param types mismatch" and no PARAM_VALUE; NaN refused (unchanged value)
     pv = c.set_param("MPC_XY_VEL_MAX", 6.0, M.MAV_PARAM_TYPE_INT32)
-    assert pv is not None and pv.param_value == 5.0 and ap.params["MPC_XY_VEL_MAX"] == 5.0
-    pv = c.set_param("MPC_XY_VEL_MAX", 500.0, M.MAV_PARAM_TYPE_REAL32)
-    assert pv is not None and pv.param_value == 5.0
+    assert pv is None and ap.params["MPC_XY_VEL_MAX"] == 5.0
+    assert "[pm] param types mismatch param: MPC_XY_VEL_MAX" in c.texts
     pv = c.set_param("MPC_XY_VEL_MAX", math.nan, M.MAV_PARAM_TYPE_REAL32)
-    assert ap.params["MPC_XY_VEL_MAX"] == 5.0
-    assert "out of range" in "".join(c.texts)
+    assert pv is not None and pv.param_value == 5.0 and ap.params["MPC_XY_VEL_MAX"] == 5.0
+    # PX4 does not enforce the documented range on PARAM_SET
+    pv = c.set_param("MPC_XY_VEL_MAX", 500.0, M.MAV_PARAM_TYPE_REAL32)
+    assert pv is not None and pv.param_value == 500.0
 
 
 def test_preflight_checks_and_force_arm(make_ap: Factory) -> None:

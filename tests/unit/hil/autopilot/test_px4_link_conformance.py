@@ -126,7 +126,7 @@ def test_partner_is_fixed_once_and_a_stray_port_does_not_take_the_stream(rig: An
     assert 29 <= client.count("LOCAL_POSITION_NED") <= 31
     assert stray.received == [] and stray.raw == []
     # PX4 still handles a stranger's messages (answers go to the partner): the parameter list.
-    assert client.count("PARAM_VALUE") == len(ap.params)
+    assert client.count("PARAM_VALUE") == len(ap.params) + 1  # + _HASH_CHECK
 
 
 def test_signing_accepts_unsigned_only_what_px4_sign_control_allows(rig: Any) -> None:
@@ -158,7 +158,7 @@ def test_signing_accepts_unsigned_only_what_px4_sign_control_allows(rig: Any) ->
     assert ap.counters["messages_received"] == seen + 1
     client.mav.param_request_list_send(1, 1)  # signed: answered
     run(ap, [client, stray], 2)
-    assert client.count("PARAM_VALUE") == len(ap.params)
+    assert client.count("PARAM_VALUE") == len(ap.params) + 1  # + _HASH_CHECK
 
 
 def test_mavlink1_until_a_mavlink2_packet_arrives(rig: Any) -> None:
@@ -303,3 +303,38 @@ def test_hil_serve_gcs_link_streams_position_at_50_hz() -> None:
         c.close()
         ap.close()
         sim.close()
+
+
+def test_parameter_protocol_as_px4_serves_it(make_ap: Factory) -> None:
+    """PX4 src/modules/mavlink/mavlink_parameters.cpp, MavlinkParametersManager::handle_message
+    and send: _HASH_CHECK (UINT32, index -1 = 65535) before the list, PARAM_SET _HASH_CHECK answered
+    by nothing; unknown name "[pm] unknown param" and type mismatch "[pm] param types
+    mismatch param", neither answered; no range check; only for this component or 0.  The
+    parameters tools read on connect exist."""
+    ap, c = make_ap()
+    c.send(M.MAVLink_param_request_list_message(1, 0))
+    c.service()
+    values = [m for m in c.received if m.get_type() == "PARAM_VALUE"]
+    assert (values[0].param_id, values[0].param_index, values[0].param_type) == ("_HASH_CHECK", 0xFFFF,
+                                                                                 M.MAV_PARAM_TYPE_UINT32)
+    names = {v.param_id for v in values[1:]}
+    for name in ("SYS_HITL", "SYS_AUTOSTART", "MAV_TYPE", "MAV_SYS_ID", "COM_RC_IN_MODE", "NAV_DLL_ACT",
+                 "NAV_RCL_ACT", "COM_DL_LOSS_T", "MPC_XY_CRUISE", "MIS_TAKEOFF_ALT", "RTL_RETURN_ALT",
+                 "COM_OBL_RC_ACT", "MPC_LAND_SPEED", "MAV_PROTO_VER"):
+        assert name in names, name
+    h1 = ap.param_server.hash_value()
+    c.received.clear()
+    assert c.set_param("_HASH_CHECK", 0.0, M.MAV_PARAM_TYPE_UINT32) is None and c.received == [] or all(
+        m.get_type() != "PARAM_VALUE" for m in c.received)
+    c.texts.clear()
+    assert c.set_param("NO_SUCH_PARAM", 1.0, M.MAV_PARAM_TYPE_REAL32) is None
+    assert c.texts == ["[pm] unknown param: NO_SUCH_PARAM"]
+    assert c.set_param("MPC_Z_P", 1.0, M.MAV_PARAM_TYPE_INT32) is None
+    assert "[pm] param types mismatch param: MPC_Z_P" in c.texts
+    pv = c.set_param("MPC_Z_P", 7.5, M.MAV_PARAM_TYPE_REAL32)  # documented range [0.1, 1.5]
+    assert pv is not None and pv.param_value == 7.5 and ap.params["MPC_Z_P"] == 7.5
+    assert ap.param_server.hash_value() != h1
+    c.last.pop("PARAM_VALUE", None)
+    c.send(M.MAVLink_param_set_message(1, 5, b"MPC_Z_P", 1.0, M.MAV_PARAM_TYPE_REAL32))  # other component
+    c.service()
+    assert "PARAM_VALUE" not in c.last and ap.params["MPC_Z_P"] == 7.5
