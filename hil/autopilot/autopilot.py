@@ -858,6 +858,10 @@ class Autopilot:
             self._ack(link, msg, self._send_once(link, tm.ID_TO_NAME.get(mid)))
         elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._ack(link, msg, self._send_once(link, "AUTOPILOT_VERSION"))
+        elif cmd == M.MAV_CMD_REQUEST_PROTOCOL_VERSION:
+            # PX4 Mavlink::send_protocol_version: sent as MAVLink 2 even while the link is on 1.
+            link.send(tm.protocol_version(self, link.mavlink2), force_mavlink2=True)
+            self._ack(link, msg, ACCEPTED)
         elif cmd == M.MAV_CMD_GET_HOME_POSITION:
             self._ack(link, msg, self._send_once(link, "HOME_POSITION"))
         elif cmd == M.MAV_CMD_INJECT_FAILURE:

@@ -139,10 +139,10 @@ class UdpLink:
         if self._record is not None:
             self._record(buf)
 
-    def send(self, msg: mavlink.MAVLink_message) -> None:
+    def send(self, msg: mavlink.MAVLink_message, force_mavlink2: bool = False) -> None:
         if not self.enabled:
             return
-        if self.mavlink2:
+        if self.mavlink2 or force_mavlink2:
             self.mav.send(msg)
         elif msg.id <= 255:  # a MAVLink 1 frame has an 8-bit id: PX4 sends no others then
             self.mav.send(msg, force_mavlink1=True)

@@ -481,6 +481,49 @@ def autopilot_version(ap: Autopilot) -> MAVLink_message:
     )
 
 
+class ProtocolVersionMessage(MAVLink_message):
+    """PROTOCOL_VERSION (id 300), which pymavlink's common dialect lacks (it is in
+    minimal.xml): version, min_version, max_version uint16, spec/library hash uint8[8]."""
+
+    id = 300
+    msgname = "PROTOCOL_VERSION"
+    fieldnames = ["version", "min_version", "max_version", "spec_version_hash", "library_version_hash"]
+    ordered_fieldnames = fieldnames
+    fieldtypes = ["uint16_t", "uint16_t", "uint16_t", "uint8_t", "uint8_t"]
+    fielddisplays_by_name: dict[str, str] = {}
+    fieldenums_by_name: dict[str, str] = {}
+    fieldunits_by_name: dict[str, str] = {}
+    native_format = bytearray(b"<HHHBB")
+    orders = [0, 1, 2, 3, 4]
+    lengths = [1, 1, 1, 8, 8]
+    array_lengths = [0, 0, 0, 8, 8]
+    crc_extra = 217
+    unpacker = struct.Struct("<HHH8B8B")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, version: int, min_version: int, max_version: int) -> None:
+        MAVLink_message.__init__(self, ProtocolVersionMessage.id, ProtocolVersionMessage.msgname)
+        self._fieldnames = ProtocolVersionMessage.fieldnames
+        self._instance_field = None
+        self._instance_offset = -1
+        self.version = version
+        self.min_version = min_version
+        self.max_version = max_version
+        self.spec_version_hash = [0] * 8
+        self.library_version_hash = [0] * 8
+
+    def pack(self, mav: mavlink.MAVLink, force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(
+            self.version, self.min_version, self.max_version, *self.spec_version_hash, *self.library_version_hash),
+            force_mavlink1=force_mavlink1)
+
+
+def protocol_version(ap: Autopilot, link_mavlink2: bool) -> MAVLink_message:
+    """PX4 Mavlink::send_protocol_version: version = current protocol x 100, 100..200."""
+    return ProtocolVersionMessage(200 if link_mavlink2 else 100, 100, 200)
+
+
 def _i16(v: float) -> int:
     if not math.isfinite(v):
         return 0

@@ -338,3 +338,29 @@ def test_parameter_protocol_as_px4_serves_it(make_ap: Factory) -> None:
     c.send(M.MAVLink_param_set_message(1, 5, b"MPC_Z_P", 1.0, M.MAV_PARAM_TYPE_REAL32))  # other component
     c.service()
     assert "PARAM_VALUE" not in c.last and ap.params["MPC_Z_P"] == 7.5
+
+
+def test_request_protocol_version_answers_protocol_version_in_mavlink2(rig: Any) -> None:
+    """PX4 src/modules/mavlink/mavlink_receiver.cpp (MAV_CMD_REQUEST_PROTOCOL_VERSION) and
+    mavlink_main.cpp Mavlink::send_protocol_version: PROTOCOL_VERSION (id 300; version =
+    current protocol x 100, min 100, max 200), sent as MAVLink 2 even on a MAVLink 1 link,
+    then ACCEPTED; a broadcast target (system 0) is fine (evaluate_target_ok)."""
+    import struct
+
+    from pymavlink.generator.mavcrc import x25crc
+
+    ap, client = rig()
+    client.mav.send(M.MAVLink_command_long_message(0, 0, M.MAV_CMD_REQUEST_PROTOCOL_VERSION, 0, 1, 0, 0, 0, 0, 0, 0),
+                    force_mavlink1=True)
+    run(ap, [client], 1)
+    frames = [d for d in client.raw if d[0] == 0xFD and int.from_bytes(d[7:10], "little") == 300]
+    assert len(frames) == 1
+    f = frames[0]
+    n = f[1]
+    crc = x25crc(f[1:10 + n])
+    crc.accumulate(bytes([217]))
+    assert struct.unpack("<H", f[10 + n:12 + n])[0] == crc.crc
+    payload = f[10:10 + n] + bytes(22 - n)  # MAVLink 2 trims trailing zeros
+    assert struct.unpack("<HHH", payload[:6]) == (100, 100, 200)  # the link is still on MAVLink 1
+    assert any(m.get_type() == "COMMAND_ACK" and m.command == M.MAV_CMD_REQUEST_PROTOCOL_VERSION
+               and m.result == M.MAV_RESULT_ACCEPTED for m in client.received)
