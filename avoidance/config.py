@@ -143,7 +143,8 @@ class AvoidConfig(_Strict):
 class CorridorConfig(_Strict):
     """The corridor law (``avoid.law: corridor``; avoidance/corridor.py explains each key)."""
 
-    comfort_radius_m: float = Field(default=0.8, gt=0.0, description="half-width of the corridor tried first")
+    comfort_radius_m: float = Field(default=0.8, gt=0.0, description="half-width of the comfortable corridor")
+    comfort_cost: float = Field(default=0.35, ge=0.0, description="cost (rad) of a heading whose comfortable corridor is not free")
     radius_m: float = Field(default=0.55, gt=0.0, description="half-width of the swept corridor (vehicle radius + margin)")
     min_radius_m: float = Field(default=0.45, gt=0.0, description="squeeze half-width, used when no heading fits radius_m")
     band_m: float = Field(default=0.6, gt=0.0, description="points within this height of the vehicle can be hit")

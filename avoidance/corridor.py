@@ -22,10 +22,11 @@ refinement in the overlap); it differs in how that depth becomes a command:
    block, two do. Headings are candidates on a grid over the view, minus ``view_margin_deg``
    at each edge, plus the goal's own bearing when it lies in the view.
 4. **Choice.** A heading is feasible when its free distance reaches
-   ``min(required_free_m, distance to the goal)``. The corridor's radius r is tried in
-   layers, ``comfort_radius_m`` first, then ``radius_m``, then ``min_radius_m`` (a squeeze
-   through a narrow gap): the first layer with a feasible heading is used, so the vehicle
-   keeps its distance where the forest allows it. Among feasible headings the one with the
+   ``min(required_free_m, distance to the goal)`` for the corridor of radius ``radius_m``
+   (``min_radius_m``, a squeeze through a narrow gap, when no heading is feasible at
+   ``radius_m``). A heading whose wider ``comfort_radius_m`` corridor is not free pays
+   ``comfort_cost`` (radians of the cost below): a wide gap beats a tight one, but a short
+   squeeze still beats a long detour. Among feasible headings the one with the
    least ``|ψ − ψ_goal| + switch_cost·|ψ − ψ_previous|`` wins (the second term damps
    switching between two gaps). If none is feasible the freest wins; if even that is
    shorter than ``blocked_free_m`` the vehicle is **blocked**.
@@ -205,19 +206,22 @@ class CorridorPlanner:
             cand = np.append(cand, th_goal)
         need = min(cfg.required_free_m, max(dist, 0.5))
         psi = wrap_pi_array(yaw_rad + cand)
-        # layers: the comfortable corridor first, then the normal one, then the squeeze
-        radii = sorted({cfg.comfort_radius_m, cfg.radius_m, cfg.min_radius_m}, reverse=True)
-        radius = radii[-1]
-        free = np.zeros_like(cand)
-        for r in radii:
-            free = free_distance(pts, cand, r, cfg.block_k, cap)
-            radius = r
-            if (free >= need).any():
-                break
+        # the normal corridor decides feasibility; the squeeze is the fallback; headings whose
+        # comfortable (wider) corridor is not free pay comfort_cost: a short squeeze beats a
+        # long detour, a wide gap beats a tight one
+        radius = cfg.radius_m
+        free = free_distance(pts, cand, radius, cfg.block_k, cap)
+        if not (free >= need).any() and cfg.min_radius_m < cfg.radius_m:
+            radius = cfg.min_radius_m
+            free = free_distance(pts, cand, radius, cfg.block_k, cap)
         feasible = free >= need
+        tight = np.zeros_like(cand)
+        if cfg.comfort_cost > 0 and cfg.comfort_radius_m > radius:
+            tight = (free_distance(pts, cand, cfg.comfort_radius_m, cfg.block_k, cap) < need).astype(np.float64)
         blocked = False
         if feasible.any():
-            cost = np.abs(wrap_pi_array(psi - psi_g)) + cfg.switch_cost * np.abs(wrap_pi_array(psi - self.course_prev))
+            cost = (np.abs(wrap_pi_array(psi - psi_g)) + cfg.switch_cost * np.abs(wrap_pi_array(psi - self.course_prev))
+                    + cfg.comfort_cost * tight)
             cost = np.where(feasible, cost, np.inf)
             # exact ties: to the right (deterministic, documented)
             order = np.lexsort((-cand, cost))
