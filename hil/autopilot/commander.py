@@ -13,7 +13,14 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from hil.autopilot.modes import FLYABLE_MODES, MODE_IDS
+from hil.autopilot.modes import (
+    FLYABLE_MODES,
+    MODE_IDS,
+    SET_MODE_AUTO_SUBS,
+    MainMode,
+    mode_from_base_mode,
+    mode_from_ids,
+)
 from hil.autopilot.params import Params
 
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
@@ -97,6 +104,7 @@ class Commander:
         self.landed_since_ns: int | None = None
         self.has_taken_off = False
         self.takeoff_target: TakeoffTarget | None = None
+        self.lockdown = False  # DO_FLIGHTTERMINATION param1 > 1.5: motors off, armed
 
     # --- helpers ---------------------------------------------------------------------
     def _say(self, now: int, text: str, severity: int = SEV_INFO) -> None:
@@ -214,6 +222,65 @@ class Commander:
 
     def land(self, now: int, h: Health) -> int:
         return self.request_mode(now, "AUTO.LAND", h)
+
+    # --- MAVLink commands as PX4's Commander::handle_command answers them ----------------
+    def handle_set_mode(self, now: int, p: list[float], h: Health) -> int:
+        """VEHICLE_CMD_DO_SET_MODE (param1 base mode, param2 main, param3 sub): custom modes;
+        AUTO sub-mode 0 is MISSION; unsupported AUTO sub-modes "Unsupported auto mode";
+        base-mode-only requests mapped; a mode that cannot run TEMPORARILY_REJECTED; no mode
+        to change to (an unknown main mode) ACCEPTED with no change."""
+        if not all(math.isfinite(v) for v in p[0:3]):
+            return DENIED
+        base, main, sub = (int(v) & 0xFF for v in p[0:3])
+        if base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            if main == MainMode.AUTO:
+                if sub == 0:
+                    name: str | None = "AUTO.MISSION"
+                elif sub in SET_MODE_AUTO_SUBS:
+                    name = mode_from_ids(main, sub)
+                else:
+                    self._say(now, "Unsupported auto mode", SEV_CRITICAL)
+                    return TEMPORARILY_REJECTED
+            else:
+                name = mode_from_ids(main, 0)
+        else:
+            name = mode_from_base_mode(base)
+        if name is None:
+            return ACCEPTED  # PX4: TRANSITION_NOT_CHANGED -> ACCEPTED
+        res = self.request_mode(now, name, h)
+        if res == ACCEPTED and name == "AUTO.TAKEOFF":
+            self.takeoff_target = None
+        return res
+
+    def handle_arm_disarm(self, now: int, p: list[float], h: Health, landed: bool) -> int:
+        """VEHICLE_CMD_COMPONENT_ARM_DISARM: param1 rounded (other than 0/1: unsupported);
+        21196 in param2 forces a disarm only, an external arm always runs the checks
+        (``arm(reason, cmd.from_external || !forced)``); a refusal is TEMPORARILY_REJECTED."""
+        action = round(p[0]) if math.isfinite(p[0]) else -1
+        if action not in (0, 1):
+            self._say(now, f"Unsupported ARM_DISARM param: {p[0]:.3f}", SEV_CRITICAL)
+            return UNSUPPORTED
+        forced = math.isfinite(p[1]) and round(p[1]) == FORCE_MAGIC
+        if action == 1:
+            return self.arm(now, h, force=False)
+        return self.disarm(now, landed, forced)
+
+    def handle_flight_termination(self, now: int, p1: float) -> int:
+        """VEHICLE_CMD_DO_FLIGHTTERMINATION: > 1.5 lockdown (motors off), > 0.5 terminate,
+        else clear both; ACCEPTED."""
+        if not math.isfinite(p1):
+            return DENIED
+        if p1 > 1.5:
+            if not self.lockdown:
+                self._say(now, "Lockdown: motors off", SEV_CRITICAL)
+            self.lockdown = True
+        elif p1 > 0.5:
+            if not self.terminated:
+                self.terminate(now, "commanded")
+        else:
+            self.lockdown = False
+            self.clear_termination(now)
+        return ACCEPTED
 
     def set_mode_internal(self, now: int, name: str, reason: str = "") -> None:
         """A mode change the autopilot itself makes (navigator: takeoff complete, ...)."""

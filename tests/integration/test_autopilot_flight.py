@@ -188,7 +188,7 @@ def test_arm_takeoff_offboard_square_land_disarm(flight: Any) -> None:
     assert all(0.85 < v < 1.3 for v in speeds), speeds
     assert float(np.linalg.norm(corners[-1][0:2] - corners[0][0:2])) < 0.8
     # The estimate the client saw agrees with the truth (NED origin = start position).
-    truth_ned = frames.enu_to_ned(np.asarray(sim.true_state().position_enu_m) - ap._origin_enu)
+    truth_ned = frames.enu_to_ned(np.asarray(sim.true_state().position_enu_m) - ap.origin_enu)
     assert float(np.linalg.norm(truth_ned - ap.estimate.position_ned)) < 0.5
 
     # Land, then disarm (PX4 would also auto-disarm after COM_DISARM_LAND).

@@ -46,7 +46,7 @@ def hovering(seed: int) -> Iterator[tuple[Simulation, Autopilot, LockstepClient]
 
 def truth_ned(sim: Simulation, ap: Autopilot) -> tuple[np.ndarray, np.ndarray]:
     s = sim.true_state()
-    return frames.enu_to_ned(np.asarray(s.position_enu_m) - ap._origin_enu), frames.enu_to_ned(s.velocity_enu_mps)
+    return frames.enu_to_ned(np.asarray(s.position_enu_m) - ap.origin_enu), frames.enu_to_ned(s.velocity_enu_mps)
 
 
 def finite(ap: Autopilot) -> bool:
@@ -63,7 +63,7 @@ SETTINGS = settings(max_examples=3, deadline=None, suppress_health_check=[Health
 def test_hover_holds_position_within_10_cm(seed: int) -> None:
     with hovering(seed) as (sim, ap, c):
         c.step(HZ * 6)  # let the take-off transient (a few cm of drift at lift-off) die out
-        hold = np.asarray(ap._hold_pos, dtype=float)
+        hold = np.asarray(ap.navigator.hold_pos, dtype=float)
         truth, est = [], []
         for _ in range(HZ * 5):
             c.step()
