@@ -16,6 +16,7 @@ from hil.autopilot.errors import (
     ParamError,
     TlogError,
 )
+from hil.autopilot.simulator import SimulatorLike
 
 __all__ = [
     "Autopilot",
@@ -25,5 +26,6 @@ __all__ = [
     "LinkConfig",
     "LinkError",
     "ParamError",
+    "SimulatorLike",
     "TlogError",
 ]
