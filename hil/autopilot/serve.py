@@ -35,7 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true")
 
 
-def _config(args: argparse.Namespace) -> AutopilotConfig:
+def config_from_args(args: argparse.Namespace) -> AutopilotConfig:
+    """The AutopilotConfig `hil serve` runs with: --config (or PX4 SITL's defaults) + the port flags."""
     cfg = AutopilotConfig.from_yaml(args.config) if args.config is not None else AutopilotConfig()
     links = []
     for lk in cfg.links:
@@ -66,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"hil serve: --speed must be > 0, got {args.speed}", file=sys.stderr)
         return 2
     try:
-        cfg = _config(args)
+        cfg = config_from_args(args)
     except AutopilotError as exc:
         print(f"hil serve: {exc}", file=sys.stderr)
         return 2

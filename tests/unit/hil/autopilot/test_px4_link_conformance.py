@@ -288,7 +288,7 @@ def test_hil_serve_gcs_link_streams_position_at_50_hz() -> None:
     serve.add_arguments(p)
     args = p.parse_args(["--offboard-local-port", "0", "--gcs-local-port", "0", "--quiet"])
     sim = Simulation(SimConfig(), generate_world("open"), seed=0)
-    ap = Autopilot(sim, serve._config(args), seed=0)
+    ap = Autopilot(sim, serve.config_from_args(args), seed=0)
     c = LockstepClient(ap, link="gcs")
     try:
         c.step(HZ)
