@@ -79,7 +79,7 @@ SPECS: tuple[ParamSpec, ...] = (
     _f("MIS_TAKEOFF_ALT", 2.5, 0.0, 80.0, "take-off altitude above home (m)"),
     _f("RTL_RETURN_ALT", 60.0, 0.0, 150.0, "return altitude above home (m)"),
     _f("NAV_ACC_RAD", 10.0, 0.05, 200.0, "acceptance radius (m); RTL's return-altitude rule uses it"),
-    _f("RTL_DESCEND_ALT", 30.0, 2.0, 100.0, "lowest return altitude inside the cone (m above home)"),
+    _f("RTL_DESCEND_ALT", 30.0, 2.0, 100.0, "altitude above home to descend to before landing (m; not acted on)"),
     _f("RTL_MIN_DIST", 10.0, 0.5, 100.0, "radius around home where the cone rule sets the return altitude (m)"),
     _i("RTL_CONE_ANG", 45, 0, 90, "half-angle of the return altitude cone (deg); 0: always RTL_RETURN_ALT"),
     _f("LNDMC_Z_VEL_MAX", 0.5, 0.0, 2.0, "land detector: maximum vertical speed (m/s)"),
