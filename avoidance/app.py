@@ -251,7 +251,7 @@ class StackApp:
             rgb = {c: im.data for c, im in good.items()}
             depth = {c: fs.depth[c].data for c in good if c in fs.depth}
             vel = pose.velocity_ned_mps if pose is not None else None
-            r = self.pipeline.step(rgb, depth or None, t_ns, position, yaw_rad, self.goal, vel)
+            r = self.pipeline.step(rgb, depth or None, t_ns, position, yaw_rad, self.goal, vel, self.client.tilt_at(ms))
             sp = r.setpoint
             self._last_good_sp = sp
             f = self.pipeline.filter

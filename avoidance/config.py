@@ -157,6 +157,7 @@ class CorridorConfig(_Strict):
     lookahead_m: float = Field(default=8.0, gt=0.0, description="free distance is capped here")
     required_free_m: float = Field(default=3.0, gt=0.0, description="a heading is feasible with this much free (or the goal distance)")
     blocked_free_m: float = Field(default=0.8, ge=0.0, description="no heading this free: blocked, stop and turn")
+    retreat_mps: float = Field(default=0.3, ge=0.0, description="blocked and nearer than radius_m: back off at this speed")
     recover_turn_deg: float = Field(default=45.0, gt=0.0, le=90.0, description="yaw step while blocked")
     switch_cost: float = Field(default=0.5, ge=0.0, description="cost per radian away from the previous course")
     heading_step_deg: float = Field(default=2.0, gt=0.0, le=20.0, description="candidate heading grid")
@@ -165,6 +166,7 @@ class CorridorConfig(_Strict):
     brake_tau_s: float = Field(default=0.6, gt=0.0, description="velocity decay time constant when braking (1/MPC_XY_VEL_P_ACC)")
     reaction_s: float = Field(default=0.3, ge=0.0, description="frame period + latency + control lag before braking")
     stop_margin_m: float = Field(default=0.6, ge=0.0, description="free distance kept when braking")
+    stereo_max_m: float = Field(default=4.0, ge=0.0, description="stereo nearer than this and than refined depth wins (0: off)")
     memory_s: float = Field(default=1.5, ge=0.0, description="remembered points (blind sides only)")
     memory_near_m: float = Field(default=0.3, ge=0.0, description="remembered points nearer are kept even in view")
 

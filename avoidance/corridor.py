@@ -27,16 +27,18 @@ refinement in the overlap); it differs in how that depth becomes a command:
    ``radius_m``). A heading whose wider ``comfort_radius_m`` corridor is not free pays
    ``comfort_cost`` (radians of the cost below): a wide gap beats a tight one, but a short
    squeeze still beats a long detour. Among feasible headings the one with the
-   least ``|ψ − ψ_goal| + switch_cost·|ψ − ψ_previous|`` wins (the second term damps
-   switching between two gaps). If none is feasible the freest wins; if even that is
+   least ``|ψ − ψ_goal| + switch_cost·|ψ − ψ_chosen before|`` wins (the second term damps
+   switching between two gaps; it is taken against the previous choice, not the course:
+   the course between two alternating choices leads into the trunk between the gaps). If none is feasible the freest wins; if even that is
    shorter than ``blocked_free_m`` the vehicle is **blocked**.
 5. **Blocked recovery.** Stop (v = 0) and yaw by ``recover_turn_deg`` per step toward the
    side whose half of the view is freer, keeping that side until a feasible heading shows.
+   Nearer than ``radius_m`` to a point, back off from it at ``retreat_mps`` meanwhile.
 6. **Speed** along the commanded course: the speed from which the vehicle stops, after a
    reaction time ``reaction_s`` and a first-order velocity decay ``brake_tau_s``, within
    the free distance less
-   ``stop_margin_m``; the same along the vehicle's present velocity (it keeps flying that
-   while it turns); at most V_max and ``arrival_gain·distance``. Nearness brakes, whatever
+   ``stop_margin_m``; the same along the vehicle's present velocity and every direction
+   between it and the course (the vehicle sweeps them while it turns); at most V_max and ``arrival_gain·distance``. Nearness brakes, whatever
    the obstacle's image area.
 7. **Heading damping.** The commanded course moves toward the chosen heading by at most
    ``yaw_rate_max_dps`` of capture time; the speed is computed along the commanded course
@@ -83,26 +85,52 @@ class CameraRays:
 class CorridorCommand:
     """What the law decided for one frame (angles NED, speeds m/s)."""
 
-    course_rad: float  # commanded course = yaw setpoint
+    course_rad: float  # commanded yaw setpoint (= the course, except while backing off)
     speed_mps: float
     p_coll: float
     chosen_rad: float  # the heading chosen this frame (before rate limiting)
     free_m: float  # free distance along the commanded course
     blocked: bool
     n_points: int
+    motion_rad: float | None = None  # direction of the velocity when it differs from course_rad
+
+    @property
+    def velocity_course_rad(self) -> float:
+        return self.course_rad if self.motion_rad is None else self.motion_rad
+
+
+def level_rotation(roll_rad: float, pitch_rad: float) -> F64:
+    """Rotation from the body frame (FLU) to the yaw-aligned level frame (FLU), from PX4's
+    roll and pitch (FRD convention: pitch > 0 is nose up, roll > 0 is right wing down)."""
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    flip = np.diag([1.0, -1.0, -1.0])  # FLU <-> FRD
+    return np.asarray(flip @ ry @ rx @ flip, dtype=np.float64)
 
 
 def points_from_depth(
-    depth_m: NDArray[np.floating], cam: CameraRays, altitude_m: float | None, cfg: CorridorConfig
+    depth_m: NDArray[np.floating],
+    cam: CameraRays,
+    altitude_m: float | None,
+    cfg: CorridorConfig,
+    level_from_body: F64 | None = None,
 ) -> F64:
-    """Obstacle points (N, 2) in the body frame, (forward, right), metres, of one image."""
+    """Obstacle points (N, 2), (forward, right) in metres, of one image, in the level frame
+    (``level_from_body`` from :func:`level_rotation`; None: the body is taken as level).
+    Heights are judged level, so a vehicle pitched nose-down to accelerate does not see the
+    ground ahead rise into the flight band."""
     z = np.asarray(depth_m, dtype=np.float64)[:: cam.stride, :: cam.stride]
     h, w = cam.rays_flu.shape[:2]
     z = z[:h, :w]
     z = np.where(np.isfinite(z), z, np.inf)
     z = np.where(z <= 0.0, cfg.min_depth_m, z)  # the fit says "nearer than 0": near, not far
     z = np.minimum(z, 1e6)
-    p = z[..., None] * cam.rays_flu + cam.origin_flu_m
+    rays, origin = cam.rays_flu, cam.origin_flu_m
+    if level_from_body is not None:
+        rays, origin = rays @ level_from_body.T, level_from_body @ origin
+    p = z[..., None] * rays + origin
     up = p[..., 2]
     keep = (np.abs(up) <= cfg.band_m) & (z < cfg.max_range_m)
     if altitude_m is not None and math.isfinite(altitude_m):
@@ -143,6 +171,7 @@ class CorridorPlanner:
     avoid: AvoidConfig
     view_half_rad: float  # half the rig's total horizontal field of view
     course_prev: float | None = None
+    chosen_prev: float | None = None  # the heading chosen last frame (before rate limiting)
     t_prev_ns: int | None = None
     blocked_side: int = 0  # +1 right, -1 left, 0 not blocked
     _memory: list[tuple[int, F64]] = field(default_factory=list)  # (capture ns, (N, 2) NE points)
@@ -220,7 +249,11 @@ class CorridorPlanner:
             tight = (free_distance(pts, cand, cfg.comfort_radius_m, cfg.block_k, cap) < need).astype(np.float64)
         blocked = False
         if feasible.any():
-            cost = (np.abs(wrap_pi_array(psi - psi_g)) + cfg.switch_cost * np.abs(wrap_pi_array(psi - self.course_prev))
+            # hysteresis against the previous CHOICE, not the rate-limited course: with two gaps
+            # either side of a trunk, the course between them is equally far from both, and
+            # alternating choices would fly it straight into the trunk
+            ref = self.course_prev if self.chosen_prev is None else self.chosen_prev
+            cost = (np.abs(wrap_pi_array(psi - psi_g)) + cfg.switch_cost * np.abs(wrap_pi_array(psi - ref))
                     + cfg.comfort_cost * tight)
             cost = np.where(feasible, cost, np.inf)
             # exact ties: to the right (deterministic, documented)
@@ -241,6 +274,7 @@ class CorridorPlanner:
                 cost = -free + 1e-3 * np.abs(wrap_pi_array(psi - psi_g))
                 chosen = float(psi[int(np.argmin(cost))])
                 self.blocked_side = 0
+        self.chosen_prev = None if blocked else chosen
         max_step = math.radians(cfg.yaw_rate_max_dps) * max(dt_s, 1e-3)
         if blocked:
             course = chosen
@@ -257,15 +291,26 @@ class CorridorPlanner:
             if velocity_ne_mps is not None and math.hypot(*velocity_ne_mps) > 0.3:
                 # the vehicle keeps flying its present velocity while it turns to the new
                 # course: that direction must be free enough to brake in, too
+                # while it turns, it sweeps every direction between the two: check them all
                 th_vel = wrap_pi(math.atan2(velocity_ne_mps[1], velocity_ne_mps[0]) - yaw_rad)
-                free_vel = float(free_distance(pts, np.array([th_vel]), cfg.min_radius_m, cfg.block_k, cap)[0])
+                sweep = th_vel + np.linspace(0.0, 1.0, 7) * wrap_pi(th_course - th_vel)
+                free_vel = float(np.min(free_distance(pts, sweep, cfg.min_radius_m, cfg.block_k, cap)))
                 v = min(v, self.safe_speed(free_vel))
             if av.arrival_gain_per_s > 0:
                 v = min(v, av.arrival_gain_per_s * dist)
+        motion: float | None = None
+        if blocked and pts.size and cfg.retreat_mps > 0:
+            # backing off: stopped nearer than radius_m to something, the vehicle would turn in
+            # place with its props beside a trunk; it moves straight away from the nearest point
+            rng = np.hypot(pts[:, 0], pts[:, 1])
+            k = int(np.argmin(rng))
+            if rng[k] < cfg.radius_m:
+                motion = wrap_pi(yaw_rad + math.atan2(-pts[k, 1], -pts[k, 0]))
+                v = cfg.retreat_mps
         ahead = float(free_distance(pts, np.array([0.0]), cfg.radius_m, cfg.block_k, cap)[0])
         span = max(1e-6, av.d_c_m - cfg.stop_margin_m)
         p_coll = float(np.clip((av.d_c_m - ahead) / span, 0.0, 1.0))
-        return CorridorCommand(course, v, p_coll, chosen, free_course, blocked, int(pts.shape[0]))
+        return CorridorCommand(course, v, p_coll, chosen, free_course, blocked, int(pts.shape[0]), motion)
 
 
 def wrap_pi_array(a: F64 | float) -> F64:

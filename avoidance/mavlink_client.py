@@ -53,6 +53,7 @@ class AutopilotState:
     custom_mode: int = 0
     poses: deque[Pose] = field(default_factory=lambda: deque(maxlen=64))
     yaws: deque[tuple[int, float]] = field(default_factory=lambda: deque(maxlen=64))
+    tilts: deque[tuple[int, float, float]] = field(default_factory=lambda: deque(maxlen=64))  # ms, roll, pitch (rad)
     estimator_flags: int | None = None
     home_alt_m: float | None = None
     global_alt_m: float | None = None
@@ -107,6 +108,7 @@ class OffboardClient:
             self.ap.newest_ms = max(self.ap.newest_ms, int(m.time_boot_ms))
         elif t == "ATTITUDE":
             self.ap.yaws.append((int(m.time_boot_ms), float(m.yaw)))
+            self.ap.tilts.append((int(m.time_boot_ms), float(m.roll), float(m.pitch)))
             self.ap.newest_ms = max(self.ap.newest_ms, int(m.time_boot_ms))
         elif t == "ESTIMATOR_STATUS":
             self.ap.estimator_flags = int(m.flags)
@@ -146,6 +148,10 @@ class OffboardClient:
         pose = next((p for p in reversed(self.ap.poses) if p.time_boot_ms <= capture_ms), None)
         yaw = next((y for (ms, y) in reversed(self.ap.yaws) if ms <= capture_ms), None)
         return pose, yaw
+
+    def tilt_at(self, capture_ms: int) -> tuple[float, float] | None:
+        """Roll and pitch (rad, PX4's FRD convention) at or before ``capture_ms``."""
+        return next(((r, p) for (ms, r, p) in reversed(self.ap.tilts) if ms <= capture_ms), None)
 
     def estimate_healthy(self) -> bool:
         """A position estimate is flowing and, if the autopilot reports it, the EKF is happy."""

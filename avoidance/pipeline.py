@@ -34,7 +34,7 @@ from avoidance.command import (
     wrap_pi,
 )
 from avoidance.config import StackConfig
-from avoidance.corridor import CameraRays, CorridorPlanner, points_from_depth
+from avoidance.corridor import CameraRays, CorridorPlanner, level_rotation, points_from_depth
 from avoidance.mono import MonoDepthEstimator
 from avoidance.refine import ScaleOffsetFilter, UpdateResult, reliable_points
 from avoidance.stereo import StereoDepth
@@ -180,12 +180,16 @@ class AvoidancePipeline:
         yaw_rad: float,
         goal_ne_m: tuple[float, float],
         velocity_ned_mps: tuple[float, float, float] | None = None,
+        tilt_rad: tuple[float, float] | None = None,
     ) -> StepResult:
+        """One frame set to a setpoint; ``velocity_ned_mps`` and ``tilt_rad`` (roll, pitch)
+        are used by the corridor law when given."""
         per = self.perceive(rgb, depth, t_ns, -position_ned_m[2])
         t0 = time.perf_counter()
         if self.corridor is not None:
             vel = None if velocity_ned_mps is None else (velocity_ned_mps[0], velocity_ned_mps[1])
-            sp, delta_t, delta_v, p_frame = self._corridor_step(per, position_ned_m, yaw_rad, goal_ne_m, t_ns, vel)
+            sp, delta_t, delta_v, p_frame = self._corridor_step(per, position_ned_m, yaw_rad, goal_ne_m, t_ns, vel,
+                                                                tilt_rad)
         else:
             delta_t, delta_v, p_frame = fuse(per.commands)
             sp = self.heading.step(delta_t, delta_v, p_frame, position_ned_m, yaw_rad, goal_ne_m, t_ns)
@@ -196,6 +200,20 @@ class AvoidancePipeline:
         per = Perception(per.refined_m, per.stereo_m, per.commands, per.update, times)
         return StepResult(sp, delta_t, delta_v, p_frame, per)
 
+    def _nearest_depth(self, per: Perception, cam: int) -> F32:
+        """Refined depth, or the stereo depth where stereo measured something nearer (in the
+        overlap, up to ``corridor.stereo_max_m``): the regression fixes one scale and offset
+        for the whole image, and the network reads a trunk that fills the view too far away;
+        stereo at 1-4 m is the better measurement there."""
+        d = per.refined_m[cam]
+        st = per.stereo_m.get(cam)
+        lim = self.cfg.corridor.stereo_max_m
+        if st is None or lim <= 0 or st.shape != d.shape:
+            return d
+        with np.errstate(invalid="ignore"):
+            near = np.isfinite(st) & (st > 0) & (st < lim) & ~(st >= d)
+        return np.where(near, st, d).astype(np.float32)
+
     def _corridor_step(
         self,
         per: Perception,
@@ -204,6 +222,7 @@ class AvoidancePipeline:
         goal_ne_m: tuple[float, float],
         t_ns: int,
         velocity_ne_mps: tuple[float, float] | None,
+        tilt_rad: tuple[float, float] | None,
     ) -> tuple[Setpoint, float, float, float]:
         """The corridor law (avoidance/corridor.py) on the refined depth, plus the altitude
         hold and the goal test shared with the paper's law."""
@@ -214,8 +233,10 @@ class AvoidancePipeline:
         if per.refined_m:
             h, w = next(iter(per.refined_m.values())).shape[:2]
             geo = self._geometry(w, h)
+            level = None if tilt_rad is None else level_rotation(*tilt_rad)
             pts = np.concatenate(
-                [points_from_depth(d, geo.rays[c], alt, self.cfg.corridor) for c, d in per.refined_m.items()]
+                [points_from_depth(self._nearest_depth(per, c), geo.rays[c], alt, self.cfg.corridor, level)
+                 for c in per.refined_m]
             )
         else:
             pts = np.zeros((0, 2))
@@ -231,7 +252,7 @@ class AvoidancePipeline:
         at_goal = dist <= av.goal_threshold_m
         v = 0.0 if at_goal else cmd.speed_mps
         vz_up = float(np.clip(av.altitude_gain * (av.altitude_m - alt), -av.vz_max_mps, av.vz_max_mps))
-        course = cmd.course_rad
-        sp = Setpoint(v * math.cos(course), v * math.sin(course), -vz_up, course, v, cmd.p_coll, at_goal)
+        course, motion = cmd.course_rad, cmd.velocity_course_rad
+        sp = Setpoint(v * math.cos(motion), v * math.sin(motion), -vz_up, course, v, cmd.p_coll, at_goal)
         delta_t = float(np.clip(wrap_pi(course - yaw_rad) / math.radians(av.max_steer_deg), -1.0, 1.0))
         return sp, delta_t, 0.0, cmd.p_coll

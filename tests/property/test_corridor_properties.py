@@ -167,3 +167,45 @@ def test_filter_stays_bounded_across_runs_of_skipped_updates(seed: int, skips: i
         assert abs(f.offset_m - prev[1]) <= share * abs(t - prev[1]) + 1e-9
     lo, hi = cfg.scale_bounds
     assert lo <= f.scale <= hi and math.isfinite(f.offset_m)
+
+
+def test_level_rotation_follows_px4_roll_pitch_signs() -> None:
+    from avoidance.corridor import level_rotation
+
+    nose = level_rotation(0.0, math.radians(15.0)) @ np.array([1.0, 0.0, 0.0])  # FLU forward
+    assert nose[2] == pytest.approx(math.sin(math.radians(15.0)))  # pitch > 0: nose up
+    right_wing = level_rotation(math.radians(15.0), 0.0) @ np.array([0.0, -1.0, 0.0])  # FLU right
+    assert right_wing[2] == pytest.approx(-math.sin(math.radians(15.0)))  # roll > 0: right wing down
+
+
+def test_ground_ahead_of_an_accelerating_pitched_down_vehicle_is_not_an_obstacle() -> None:
+    """Accelerating pitches the nose down; judged in the body frame the ground 4-6 m ahead
+    rises into the flight band and reads as a wall."""
+    from avoidance.calibration import RigCalibration, pixel_rays
+    from avoidance.corridor import CameraRays, level_rotation
+
+    calib = RigCalibration.symmetric(160, 120, 82.0, 0.0, 0.10)
+    cam = calib.camera(0)
+    pitch = math.radians(-15.0)
+    rays_body = pixel_rays(cam, 160, 120) @ cam.R_body_camera.T
+    level = level_rotation(0.0, pitch)
+    rays_level = rays_body @ level.T
+    alt = 1.5
+    # true z-depth of the flat ground seen through the pitched camera (sky: far)
+    with np.errstate(divide="ignore"):
+        z = np.where(rays_level[..., 2] < -1e-6, alt / -rays_level[..., 2], 100.0)
+    cr = CameraRays(rays_body, np.zeros(3), 1)
+    assert len(points_from_depth(z, cr, alt, CC, level)) == 0
+    assert len(points_from_depth(z, cr, alt, CC, None)) > 0  # what the attitude-blind rule saw
+
+
+def test_blocked_next_to_a_trunk_backs_off_from_it() -> None:
+    # a trunk 0.45 m ahead-left of the centre (the props are 0.35 m out), everything else walled
+    ys = np.linspace(-4.0, 4.0, 200)
+    wall = np.stack([np.full_like(ys, 0.7), ys], axis=1)
+    near = np.array([[0.3, -0.33], [0.31, -0.32]])
+    pl = planner()
+    cmd = pl.step(np.concatenate([wall, near]), (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000)
+    assert cmd.blocked and cmd.speed_mps == pytest.approx(CC.retreat_mps)
+    away = cmd.velocity_course_rad
+    assert math.cos(away - math.atan2(-0.33, 0.3)) < -0.9  # straight away from the trunk
