@@ -166,7 +166,7 @@ class CorridorConfig(_Strict):
     brake_tau_s: float = Field(default=0.6, gt=0.0, description="velocity decay time constant when braking (1/MPC_XY_VEL_P_ACC)")
     reaction_s: float = Field(default=0.3, ge=0.0, description="frame period + latency + control lag before braking")
     stop_margin_m: float = Field(default=0.6, ge=0.0, description="free distance kept when braking")
-    stereo_max_m: float = Field(default=4.0, ge=0.0, description="stereo nearer than this and than refined depth wins (0: off)")
+    stereo_max_m: float = Field(default=0.0, ge=0.0, description="stereo nearer than this and than refined depth wins (0: off)")
     memory_s: float = Field(default=1.5, ge=0.0, description="remembered points (blind sides only)")
     memory_near_m: float = Field(default=0.3, ge=0.0, description="remembered points nearer are kept even in view")
 
