@@ -10,10 +10,13 @@ refinement in the overlap); it differs in how that depth becomes a command:
    ``band_m`` above or below the flight height cannot be hit. Per image column the
    ``points_per_column`` nearest remaining points are kept (a thin trunk is a few columns
    wide and stays; averaging over a superpixel would erase it). Refined depth ≤ 0 means
-   "nearer than the fit can say": it counts as ``min_depth_m``, never as far.
+   "nearer than the fit can say": on rays at or above the horizon it counts as
+   ``min_depth_m``, never as far; on downward rays as the ground the ray meets (a negative
+   offset pushes the ground under the vehicle below zero first).
 2. **Memory for the blind sides.** Points seen in the last ``memory_s`` are kept in the
    world frame (NED) and used only where the cameras do not look now (outside the current
-   field of view, or nearer than ``memory_near_m``): a trunk that left
+   field of view, or nearer than ``memory_near_m``); a remembered point inside the current
+   view is forgotten (the view shows nothing there now): a trunk that left
    the view while the vehicle passes it still blocks a turn toward it. Inside the view, the
    current frame is authoritative, so a moving obstacle leaves no trail there.
 3. **Free distance along a corridor.** For a heading θ (body frame, θ > 0 is right, the
@@ -56,6 +59,7 @@ the right (as the rules of the air say); the property test skips exact ties.
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, field
 
@@ -65,6 +69,7 @@ from numpy.typing import NDArray
 from avoidance.config import AvoidConfig, CorridorConfig
 
 F64 = NDArray[np.float64]
+log = logging.getLogger("avoidance")
 
 
 def wrap_pi(a: float) -> float:
@@ -125,11 +130,23 @@ def points_from_depth(
     h, w = cam.rays_flu.shape[:2]
     z = z[:h, :w]
     z = np.where(np.isfinite(z), z, np.inf)
-    z = np.where(z <= 0.0, cfg.min_depth_m, z)  # the fit says "nearer than 0": near, not far
-    z = np.minimum(z, 1e6)
     rays, origin = cam.rays_flu, cam.origin_flu_m
     if level_from_body is not None:
         rays, origin = rays @ level_from_body.T, level_from_body @ origin
+    # refined depth <= 0: the fit says "nearer than anything it measured". Near, not far, on
+    # rays at or above the horizon; on a downward ray the nearest thing it can be is the
+    # ground it meets (the smallest mono depths are the ground under the vehicle, and an
+    # offset t < 0 pushes them below zero first): such a pixel is the ground
+    nonpos = z <= 0.0
+    if nonpos.any():
+        down = rays[..., 2] < -1e-3
+        if altitude_m is not None and math.isfinite(altitude_m):
+            with np.errstate(divide="ignore"):
+                ground_z = np.where(down, (altitude_m + origin[2]) / np.maximum(-rays[..., 2], 1e-9), np.inf)
+        else:
+            ground_z = np.full(z.shape, np.inf)
+        z = np.where(nonpos, np.where(down, ground_z, cfg.min_depth_m), z)
+    z = np.minimum(z, 1e6)
     p = z[..., None] * rays + origin
     up = p[..., 2]
     keep = (np.abs(up) <= cfg.band_m) & (z < cfg.max_range_m)
@@ -174,7 +191,8 @@ class CorridorPlanner:
     chosen_prev: float | None = None  # the heading chosen last frame (before rate limiting)
     t_prev_ns: int | None = None
     blocked_side: int = 0  # +1 right, -1 left, 0 not blocked
-    _memory: list[tuple[int, F64]] = field(default_factory=list)  # (capture ns, (N, 2) NE points)
+    _mem_ne: F64 = field(default_factory=lambda: np.zeros((0, 2)))  # remembered points, NED (north, east)
+    _mem_t: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # their capture ns
 
     def safe_speed(self, free_m: float) -> float:
         """The speed from which the vehicle stops within ``free_m − stop_margin_m``: it reacts
@@ -190,23 +208,23 @@ class CorridorPlanner:
         return np.linspace(-span, span, n)
 
     def _remember(self, pts_fr: F64, position_ne: tuple[float, float], yaw: float, t_ns: int) -> F64:
-        """Add this frame's points to the memory; return the remembered points that the
-        cameras cannot see now, in the body frame."""
+        """Return the remembered points the cameras cannot see now (body frame), then add this
+        frame's points. A remembered point inside the current view is forgotten for good: the
+        view shows nothing there now, so it was noise or has moved."""
         c, s = math.cos(yaw), math.sin(yaw)
         n0, e0 = position_ne
-        ne = np.stack([n0 + pts_fr[:, 0] * c - pts_fr[:, 1] * s, e0 + pts_fr[:, 0] * s + pts_fr[:, 1] * c], axis=1)
         horizon = t_ns - int(self.cfg.memory_s * 1e9)
-        self._memory = [(t, p) for (t, p) in self._memory if horizon < t < t_ns]
-        old = np.concatenate([p for _t, p in self._memory]) if self._memory else np.zeros((0, 2))
-        self._memory.append((t_ns, ne))
-        if old.size == 0:
-            return old
+        keep_t = (self._mem_t > horizon) & (self._mem_t < t_ns)
+        old, old_t = self._mem_ne[keep_t], self._mem_t[keep_t]
         dn, de = old[:, 0] - n0, old[:, 1] - e0
         fwd, right = dn * c + de * s, -dn * s + de * c
-        az = np.arctan2(right, fwd)
-        rng = np.hypot(fwd, right)
-        in_view = (np.abs(az) < self.view_half_rad - math.radians(2.0)) & (rng > self.cfg.memory_near_m)
+        in_view = (np.abs(np.arctan2(right, fwd)) < self.view_half_rad - math.radians(2.0)) & (
+            np.hypot(fwd, right) > self.cfg.memory_near_m
+        )
         blind = ~in_view
+        ne = np.stack([n0 + pts_fr[:, 0] * c - pts_fr[:, 1] * s, e0 + pts_fr[:, 0] * s + pts_fr[:, 1] * c], axis=1)
+        self._mem_ne = np.concatenate([old[blind], ne])
+        self._mem_t = np.concatenate([old_t[blind], np.full(len(ne), t_ns, dtype=np.int64)])
         return np.stack([fwd[blind], right[blind]], axis=1)
 
     def step(
@@ -220,6 +238,10 @@ class CorridorPlanner:
     ) -> CorridorCommand:
         cfg, av = self.cfg, self.avoid
         remembered = self._remember(points_fr, position_ne_m, yaw_rad, t_ns)
+        if log.isEnabledFor(logging.DEBUG) and remembered.size:
+            o = np.argsort(np.hypot(remembered[:, 0], remembered[:, 1]))[:3]
+            log.debug("corridor remembered nearest (fwd, right) m: %s of %d", np.round(remembered[o], 2).tolist(),
+                      len(remembered))
         pts = np.concatenate([points_fr, remembered]) if remembered.size else points_fr
         dn, de = goal_ne_m[0] - position_ne_m[0], goal_ne_m[1] - position_ne_m[1]
         dist = math.hypot(dn, de)

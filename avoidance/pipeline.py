@@ -241,6 +241,9 @@ class AvoidancePipeline:
         else:
             pts = np.zeros((0, 2))
         cmd = self.corridor.step(pts, (n, e), yaw_rad, goal_ne_m, t_ns, velocity_ne_mps)
+        if log.isEnabledFor(logging.DEBUG) and pts.size:
+            order = np.argsort(np.hypot(pts[:, 0], pts[:, 1]))[:4]
+            log.debug("corridor nearest points (fwd, right) m: %s", np.round(pts[order], 2).tolist())
         if log.isEnabledFor(logging.DEBUG):
             log.debug(
                 "corridor t=%.2f ne=(%.2f,%.2f) yaw=%.1f chosen=%.1f course=%.1f v=%.2f free=%.2f p=%.2f "

@@ -209,3 +209,18 @@ def test_blocked_next_to_a_trunk_backs_off_from_it() -> None:
     assert cmd.blocked and cmd.speed_mps == pytest.approx(CC.retreat_mps)
     away = cmd.velocity_course_rad
     assert math.cos(away - math.atan2(-0.33, 0.3)) < -0.9  # straight away from the trunk
+
+
+def test_ground_pushed_below_zero_by_the_offset_is_still_the_ground() -> None:
+    """With t < 0 the smallest mono depths, the ground under the vehicle, refine to <= 0
+    first; those pixels must not become obstacles 0.1 m ahead (an open field read as blocked)."""
+    from avoidance.calibration import RigCalibration, pixel_rays
+    from avoidance.corridor import CameraRays
+
+    calib = RigCalibration.symmetric(160, 120, 82.0, 15.0, 0.10)
+    cam = calib.camera(0)
+    rays = pixel_rays(cam, 160, 120) @ cam.R_body_camera.T
+    cr = CameraRays(rays, np.asarray(cam.t_body_camera), 1)
+    depth = np.full((120, 160), 40.0, dtype=np.float32)
+    depth[90:, :] = -0.2  # the lower image: ground, refined below zero
+    assert len(points_from_depth(depth, cr, 1.5, CC)) == 0
