@@ -35,8 +35,9 @@ from hil.scenario import Scenario
 from vehicle import frames
 
 RECORD_RATE_HZ = 50.0
-#: The harness has no RC. PX4 without RC applies COM_OBL_ACT on offboard loss, whose default is
-#: Land; our emulator models the RC-present parameter only, so the harness sets it to Land (4).
+#: The harness has no RC. Without RC, PX4's offboard-loss fallback of COM_OBL_RC_ACT's manual
+#: actions ends in Hold (the emulator follows that chain); a flight test wants the vehicle down,
+#: so the harness sets the action to Land (4) explicitly, as a PX4 user would.
 HARNESS_AUTOPILOT_PARAMS: dict[str, float] = {"COM_OBL_RC_ACT": 4.0}
 END_AFTER_LANDED_S = 1.0
 AFTER_STACK_EXIT_S = 30.0
