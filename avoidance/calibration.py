@@ -18,8 +18,9 @@ import cv2
 import numpy as np
 import yaml
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from avoidance.configfile import read_yaml, validate_model
 from avoidance.errors import CalibrationError
 
 F64 = NDArray[np.float64]
@@ -174,19 +175,7 @@ class RigCalibration(_Strict):
 def load_calibration(path: Path | str) -> RigCalibration:
     """Read the rig calibration YAML; errors name the file and the key."""
     p = Path(path)
-    try:
-        raw = yaml.safe_load(p.read_text())
-    except OSError as exc:
-        raise CalibrationError(f"{p}: cannot read calibration: {exc}") from exc
-    except yaml.YAMLError as exc:
-        raise CalibrationError(f"{p}: not valid YAML: {exc}") from exc
-    try:
-        return RigCalibration.model_validate(raw)
-    except ValidationError as exc:
-        msgs = "; ".join(
-            f"key '{'.'.join(str(x) for x in e['loc']) or '<root>'}': {e['msg']}" for e in exc.errors()
-        )
-        raise CalibrationError(f"{p}: {msgs}") from exc
+    return validate_model(RigCalibration, read_yaml(p, CalibrationError), str(p), CalibrationError)
 
 
 def pixel_rays(cam: CameraCalibration, width: int, height: int) -> F64:

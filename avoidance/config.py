@@ -11,9 +11,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from avoidance.configfile import read_yaml, validate_model
 from avoidance.errors import ConfigError
 
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "fixtures" / "avoidance" / "default.yaml"
@@ -212,32 +212,13 @@ class StackConfig(_Strict):
     mavlink: MavlinkConfig = MavlinkConfig()
 
 
-def _describe(err: ValidationError, path: Path | str) -> str:
-    parts = []
-    for e in err.errors():
-        key = ".".join(str(p) for p in e["loc"]) or "<root>"
-        parts.append(f"{path}: key '{key}': {e['msg']}")
-    return "; ".join(parts)
-
-
 def load_config(path: Path | str | None = None) -> StackConfig:
     """Read a stack config YAML (default: fixtures/avoidance/default.yaml).
 
     Relative ``calibration`` paths are resolved against the YAML file's folder.
     """
     p = Path(path) if path is not None else DEFAULT_CONFIG_PATH
-    try:
-        raw = yaml.safe_load(p.read_text()) or {}
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read config: {exc}") from exc
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{p}: not valid YAML: {exc}") from exc
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{p}: expected a mapping at the top level, got {type(raw).__name__}")
-    try:
-        cfg = StackConfig.model_validate(raw)
-    except ValidationError as exc:
-        raise ConfigError(_describe(exc, p)) from exc
+    cfg = validate_model(StackConfig, read_yaml(p, ConfigError), str(p), ConfigError)
     if cfg.calibration is not None and not cfg.calibration.is_absolute():
         cfg = cfg.model_copy(update={"calibration": (p.parent / cfg.calibration).resolve()})
     return cfg

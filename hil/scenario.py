@@ -9,10 +9,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from hil.errors import ScenarioError
+from vehicle.config import format_validation_error, read_yaml, validate_model
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_DIR = REPO_ROOT / "fixtures" / "scenarios"
@@ -106,21 +106,10 @@ class Scenario(_Strict):
         return self.frame_period_ns if self.latency_ms is None else round(self.latency_ms * 1e6)
 
 
-def _format_validation(path: Path | str, exc: ValidationError) -> str:
-    lines = [f"{path}: invalid scenario"]
-    for err in exc.errors():
-        loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
-        lines.append(f"  {loc}: {err['msg']}")
-    return "\n".join(lines)
-
-
 def scenario_from_dict(data: Any, source: Path | str = "<dict>") -> Scenario:
     if not isinstance(data, dict):
-        raise ScenarioError(f"{source}: a scenario is a mapping of keys, got {type(data).__name__}")
-    try:
-        sc = Scenario.model_validate(data)
-    except ValidationError as exc:
-        raise ScenarioError(_format_validation(source, exc)) from exc
+        raise ScenarioError(f"{source}: expected a mapping of keys at the top level, got {type(data).__name__}")
+    sc = validate_model(Scenario, data, str(source), ScenarioError)
     _validate_world(sc, source)
     return sc
 
@@ -142,18 +131,12 @@ def world_spec(world: dict[str, Any]) -> Any:
 def _validate_world(sc: Scenario, source: Path | str) -> None:
     try:
         world_spec(sc.world)
+    except ValidationError as exc:
+        from vehicle.worlds import WorldSpec
+
+        raise ScenarioError(format_validation_error(exc, str(source), WorldSpec, ("world",))) from exc
     except ValueError as exc:
-        if not isinstance(exc, ValidationError):
-            raise ScenarioError(f"{source}: invalid scenario\n  world.preset: {exc}") from exc
-        raise ScenarioError(_format_world(source, exc)) from exc
-
-
-def _format_world(source: Path | str, exc: ValidationError) -> str:
-    lines = [f"{source}: invalid scenario"]
-    for err in exc.errors():
-        loc = ".".join(str(p) for p in ("world", *err["loc"]))
-        lines.append(f"  {loc}: {err['msg']}")
-    return "\n".join(lines)
+        raise ScenarioError(f"{source}: world.preset: {exc}") from exc
 
 
 def resolve_named_yaml(name_or_path: str | Path, directory: Path, what: str, error: type[Exception]) -> Path:
@@ -176,13 +159,7 @@ def resolve_scenario_path(name_or_path: str | Path) -> Path:
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
     path = resolve_scenario_path(name_or_path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"{path}: not valid YAML: {exc}") from exc
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read: {exc}") from exc
-    return scenario_from_dict(data, path)
+    return scenario_from_dict(read_yaml(path, ScenarioError), path)
 
 
 def list_scenarios() -> list[str]:

@@ -26,7 +26,7 @@ import yaml
 from numpy.typing import ArrayLike, NDArray
 from pydantic import Field, model_validator
 
-from vehicle.config import StrictModel, load_yaml_model, resolve_preset, validate_model
+from vehicle.config import StrictModel, load_yaml_model, read_yaml, resolve_preset, validate_model
 from vehicle.errors import ConfigError, SimulationError
 from vehicle.frames import quat_xyzw_to_matrix
 
@@ -156,11 +156,11 @@ class RigCalibration:
     @classmethod
     def from_yaml(cls, path: str | Path) -> RigCalibration:
         pth = Path(path)
+        d = read_yaml(pth)
         try:
-            d = yaml.safe_load(pth.read_text())
             cams = {n: CameraCalibration.from_dict(d["cameras"][n], f"{pth}: cameras.{n}") for n in ("left", "right")}
             return cls(str(d["rig_name"]), int(d["image_width"]), int(d["image_height"]), cams, str(d["depth_kind"]))
-        except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
+        except (KeyError, TypeError) as err:
             raise ConfigError(f"{pth}: not a rig calibration file: {err!r}") from err
 
 

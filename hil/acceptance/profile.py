@@ -11,11 +11,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from hil.errors import ScenarioError
 from hil.scenario import REPO_ROOT, PassCriteria, Scenario, load_scenario, scenario_from_dict
+from vehicle.config import read_yaml, validate_model
 
 PROFILE_DIR = REPO_ROOT / "fixtures" / "acceptance"
 DEFAULT_PROFILE = "preflight"
@@ -87,17 +87,8 @@ def resolve_profile_path(name_or_path: str | Path | None) -> Path:
 
 def load_profile(name_or_path: str | Path | None = None) -> AcceptanceProfile:
     path = resolve_profile_path(name_or_path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (yaml.YAMLError, OSError) as exc:
-        raise AcceptanceProfileError(f"{path}: cannot read the profile: {exc}") from exc
-    try:
-        prof = AcceptanceProfile.model_validate(data)
-    except ValidationError as exc:
-        lines = [f"{path}: invalid acceptance profile"]
-        for err in exc.errors():
-            lines.append(f"  {'.'.join(str(x) for x in err['loc']) or '(top level)'}: {err['msg']}")
-        raise AcceptanceProfileError("\n".join(lines)) from exc
+    data = read_yaml(path, AcceptanceProfileError)
+    prof = validate_model(AcceptanceProfile, data, str(path), AcceptanceProfileError)
     for c in prof.checks:  # every scenario must resolve now, not in the middle of a run
         try:
             check_scenario(c)

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from hil.autopilot.errors import AutopilotConfigError
 from hil.autopilot.params import SPEC_BY_NAME
+from vehicle.config import load_yaml_model
 
 
 class LinkConfig(BaseModel):
@@ -107,13 +107,4 @@ class AutopilotConfig(BaseModel):
 
     @classmethod
     def from_yaml(cls, path: Path) -> AutopilotConfig:
-        try:
-            data = yaml.safe_load(Path(path).read_text()) or {}
-            return cls.model_validate(data)
-        except (OSError, yaml.YAMLError) as exc:
-            raise AutopilotConfigError(f"{path}: cannot read autopilot config: {exc}") from exc
-        except ValidationError as exc:
-            errs = "; ".join(
-                f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors()
-            )
-            raise AutopilotConfigError(f"{path}: {errs}") from exc
+        return load_yaml_model(cls, path, AutopilotConfigError)

@@ -1,0 +1,84 @@
+"""The stack's config and calibration files fail as the harness's do: ``FILE: key.path: ...``.
+
+avoidance.configfile is the stack's copy of vehicle.config's loader (the stack may not import
+vehicle/); the last test holds the two to the same message for the same mistake.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+from pydantic import ValidationError
+
+from avoidance import configfile
+from avoidance.calibration import RigCalibration, load_calibration
+from avoidance.config import StackConfig, load_config
+from avoidance.errors import CalibrationError, ConfigError
+from vehicle import config as vehicle_config
+
+
+def _line(err: BaseException, prefix: str) -> str:
+    lines = str(err).splitlines()
+    line = next((ln for ln in lines if ln.startswith(prefix)), None)
+    assert line is not None, lines
+    return line
+
+
+def test_config_unknown_key_lists_the_keys_of_its_block(tmp_path: Path) -> None:
+    bad = tmp_path / "c.yaml"
+    bad.write_text("avoid: {d_c_m: 2.0, v_maxx: 3}\n")
+    with pytest.raises(ConfigError) as e:
+        load_config(bad)
+    line = _line(e.value, f"{bad}: avoid.v_maxx: unknown key; expected one of: ")
+    assert "v_max_mps" in line.split("expected one of: ")[1].split(", "), line
+    assert line.endswith("(got 3)")
+
+
+def test_config_wrong_value_says_what_was_expected(tmp_path: Path) -> None:
+    bad = tmp_path / "c.yaml"
+    bad.write_text("mavlink: {source_component: lots}\n")
+    with pytest.raises(ConfigError) as e:
+        load_config(bad)
+    line = _line(e.value, f"{bad}: mavlink.source_component: ")
+    assert re.search(r"valid integer.*\(got 'lots'\)$", line), line
+
+
+def test_calibration_errors_name_file_and_key(tmp_path: Path) -> None:
+    p = tmp_path / "rig.yaml"
+    RigCalibration.symmetric().to_yaml(p)
+    p.write_text(p.read_text().replace("hfov_deg: 82.0", "hfov_deg: -1", 1))
+    with pytest.raises(CalibrationError) as e:
+        load_calibration(p)
+    line = _line(e.value, f"{p}: cameras.left.hfov_deg: ")
+    assert "greater than" in line and line.endswith("(got -1)"), line
+
+
+@pytest.mark.parametrize(("load", "error"), [(load_config, ConfigError), (load_calibration, CalibrationError)])
+def test_unreadable_files_are_named(tmp_path: Path, load: Callable[[Path], object],
+                                   error: type[Exception]) -> None:
+    bad = tmp_path / "bad.yaml"
+    with pytest.raises(error, match=re.escape(f"{bad}: cannot read")):
+        load(bad)
+    bad.write_text("a: [1\n")
+    with pytest.raises(error, match=re.escape(f"{bad}: not valid YAML")):
+        load(bad)
+    bad.write_text("- 1\n")
+    with pytest.raises(error, match=re.escape(f"{bad}: expected a mapping of keys at the top level, got list")):
+        load(bad)
+
+
+@pytest.mark.parametrize("data", [
+    {"avoid": {"v_maxx": 3}},
+    {"mavlink": {"source_component": "x"}, "stereo": {"bogus": [1, 2]}},
+    {"nonsense": {"deep": 1}},
+])
+def test_stack_and_harness_format_the_same_error_the_same_way(data: dict[str, object]) -> None:
+    with pytest.raises(ValidationError) as e:
+        StackConfig.model_validate(data)
+    ours = configfile.format_validation_error(e.value, "f.yaml", StackConfig, ("x",))
+    theirs = vehicle_config.format_validation_error(e.value, "f.yaml", StackConfig, ("x",))
+    assert ours == theirs
+    assert all(ln.startswith("f.yaml: x.") for ln in ours.splitlines())
