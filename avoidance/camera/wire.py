@@ -1,5 +1,7 @@
-"""The harness -> stack frame transport (docs/interfaces.md, "Frame transport"): the ONE
-place that knows its struct format. ``hil/`` owns the writer; a test checks both agree.
+"""The harness -> stack frame transport (docs/interfaces.md, "Frame transport"): the stack's
+one definition of its struct format. The harness writes it with its own copy
+(``hil.frames_server``: hil may not import the stack, nor the stack hil);
+tests/unit/hil/test_frames_wire_contract.py holds the two to the same bytes both ways.
 
 Header, little-endian ``<4sHBBHHqqIII`` (40 bytes): magic, version, camera_id, encoding,
 flags, reserved, seq, capture_time_ns, width, height, payload_len.
@@ -101,4 +103,4 @@ def encode_ack(seq: int, capture_time_ns: int, answered: bool) -> bytes:
 
 
 def encode_end() -> bytes:
-    return pack_header(Header(MAGIC_END, VERSION, 0, 0, 0, 0, 0, 0, 0, 0))
+    return pack_header(Header(MAGIC_END, VERSION, 0, 0, FLAG_LAST, 0, 0, 0, 0, 0))
