@@ -21,6 +21,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 from pymavlink.dialects.v20.common import MAVLink_message
 
+from hil.autopilot.failure import UNIT_ACCEL, UNIT_GYRO, UNIT_MAG
 from hil.autopilot.modes import MainMode, encode_custom_mode
 
 if TYPE_CHECKING:
@@ -273,11 +274,11 @@ def sys_status(ap: Autopilot) -> MAVLink_message:
     present = SENSOR_GYRO | SENSOR_ACCEL | SENSOR_MAG | SENSOR_BARO | SENSOR_GPS | CONTROL_BITS | SENSOR_AHRS | SENSOR_PREARM
     enabled = present
     health = CONTROL_BITS
-    if est.imu_ok(t) and ap.failures.get(0, 0) == 0:
+    if est.imu_ok(t) and ap.failure.healthy(UNIT_GYRO):
         health |= SENSOR_GYRO
-    if est.imu_ok(t) and ap.failures.get(1, 0) == 0:
+    if est.imu_ok(t) and ap.failure.healthy(UNIT_ACCEL):
         health |= SENSOR_ACCEL
-    if ap.failures.get(2, 0) == 0:
+    if ap.failure.healthy(UNIT_MAG):
         health |= SENSOR_MAG
     if est.baro_ok(t):
         health |= SENSOR_BARO

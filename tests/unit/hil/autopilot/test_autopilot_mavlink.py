@@ -6,6 +6,7 @@ import math
 from typing import Any
 
 import numpy as np
+import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from hil.autopilot.modes import encode_custom_mode
@@ -136,6 +137,24 @@ def test_inject_failure_gated_and_gps_loss_blocks_arming(make_ap: Factory) -> No
     assert c.command(inj, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OK, 0) == M.MAV_RESULT_ACCEPTED
     c.step(250 * 2)
     assert c.command(ARM, 1) == M.MAV_RESULT_ACCEPTED
+
+
+@pytest.mark.parametrize(("unit", "bit"), [
+    (M.FAILURE_UNIT_SENSOR_GYRO, M.MAV_SYS_STATUS_SENSOR_3D_GYRO),
+    (M.FAILURE_UNIT_SENSOR_ACCEL, M.MAV_SYS_STATUS_SENSOR_3D_ACCEL),
+    (M.FAILURE_UNIT_SENSOR_MAG, M.MAV_SYS_STATUS_SENSOR_3D_MAG),
+])
+def test_sys_status_health_bit_follows_the_injected_unit(make_ap: Factory, unit: int, bit: int) -> None:
+    ap, c = make_ap()
+    c.set_param("SYS_FAILURE_EN", param_wire_value(1, M.MAV_PARAM_TYPE_INT32), M.MAV_PARAM_TYPE_INT32)
+    c.step(250 * 3)
+    assert c.last["SYS_STATUS"].onboard_control_sensors_health & bit
+    assert c.command(M.MAV_CMD_INJECT_FAILURE, unit, M.FAILURE_TYPE_STUCK, 0) == M.MAV_RESULT_ACCEPTED
+    c.step(250 * 2)
+    assert not c.last["SYS_STATUS"].onboard_control_sensors_health & bit
+    assert c.command(M.MAV_CMD_INJECT_FAILURE, unit, M.FAILURE_TYPE_OK, 0) == M.MAV_RESULT_ACCEPTED
+    c.step(250 * 2)
+    assert c.last["SYS_STATUS"].onboard_control_sensors_health & bit
 
 
 def _takeoff(ap, c, alt: float = 2.0) -> None:
