@@ -1,4 +1,4 @@
-"""Frame health for degraded operation (issue 4 item 7).
+"""Frame health for degraded operation.
 
 An rgb image is a *dropout* when it is absent, frozen (capture time not newer than the
 camera's last good image, or byte-identical content), garbage (constant: grey std below

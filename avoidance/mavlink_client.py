@@ -1,4 +1,4 @@
-"""Offboard MAVLink client (pymavlink), PX4 conventions (issue 4 item 6).
+"""Offboard MAVLink client (pymavlink), PX4 conventions.
 
 Identifies as component 196 (MAV_COMP_ID_OBSTACLE_AVOIDANCE), MAV_TYPE_ONBOARD_CONTROLLER.
 Velocity + yaw setpoints in MAV_FRAME_LOCAL_NED whose ``time_boot_ms`` is the capture time

@@ -1,4 +1,4 @@
-"""Metric stereo depth on the overlap of the outward-yawed pair (paper §III-B, DESIGN gap 2).
+"""Metric stereo depth on the overlap of the outward-yawed pair (paper §III-B; gap 2 of docs/stack.md).
 
 Libelas is GPL, so this uses OpenCV's StereoSGBM. Steps:
 

@@ -1,4 +1,4 @@
-"""Camera sources behind one interface (issue 4 item 2): see ``avoidance.camera.base``."""
+"""Camera sources behind one interface: see ``avoidance.camera.base``."""
 
 from avoidance.camera.base import CameraSource, FrameSet, Image, open_source
 

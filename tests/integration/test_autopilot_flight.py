@@ -121,7 +121,7 @@ def test_arm_takeoff_offboard_square_land_disarm(flight: Any) -> None:
     c.conn.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 2.0, mavlink.MAV_PARAM_TYPE_REAL32)
     c.wait(lambda: "PARAM_VALUE" in c.last and c.last["PARAM_VALUE"].param_value == 2.0, 1.0, "PARAM_VALUE")
 
-    # From now on another program on another port sends garbage and valid packets (issue 11):
+    # From now on another program on another port sends garbage and valid packets:
     # PX4 keeps its partner (mavlink_receiver.cpp set_client_source_initialized).
     stray_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     stray_sock.bind(("127.0.0.1", 0))

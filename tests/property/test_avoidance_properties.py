@@ -1,4 +1,4 @@
-"""Property tests of the stack (issue 4 item 8): regression filter, skip rule, command
+"""Property tests of the stack: regression filter, skip rule, command
 smoothing, mirror symmetry, monotonicity."""
 
 from __future__ import annotations

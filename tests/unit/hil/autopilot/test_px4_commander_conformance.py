@@ -1,4 +1,4 @@
-"""PX4 conformance of modes, arming, offboard, failsafes, RTL and commands (issue 11).  Each
+"""PX4 conformance of modes, arming, offboard, failsafes, RTL and commands.  Each
 test names the PX4 source it follows and talks to the emulator over UDP as a client would
 (pymavlink, hil.autopilot.testing.LockstepClient), in lockstep (sim-time waits)."""
 

@@ -1,5 +1,5 @@
 """PX4 conformance of the MAVLink link layer: partner, signing, targeting, protocol version,
-message intervals and streams (issue 11).  Each test names the PX4 source it follows and
+message intervals and streams.  Each test names the PX4 source it follows and
 talks to the emulator over UDP as a client would (pymavlink), in lockstep (sim-time waits)."""
 
 from __future__ import annotations
