@@ -1,4 +1,4 @@
-"""Avoidance commands: eqs. (4)-(6) and Algorithm 1 of the paper, with DESIGN.md gaps 3-6.
+"""Avoidance commands: eqs. (4)-(6) and Algorithm 1 of the paper, with gaps 3-6 of docs/stack.md.
 
 Conventions (one angle frame, the body frame, then NED for headings):
 

@@ -178,7 +178,7 @@ class CorridorConfig(_Strict):
 
 
 class HealthConfig(_Strict):
-    """Degraded operation (issue 4 item 7)."""
+    """Degraded operation: when a camera's images count as dropped, and how long both may be."""
 
     dropout_timeout_s: float = Field(default=0.5, gt=0.0, description="both cameras bad longer -> critical")
     sync_tolerance_ms: float = Field(default=5.0, ge=0.0)
