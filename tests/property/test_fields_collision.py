@@ -1,15 +1,16 @@
 """Property: the default stack does not hit anything in passable randomized forests.
 
 Hypothesis draws a passable 25 x 25 m forest of a given difficulty (density, trunk radius
-scale, layout seed), flies it closed loop at the CI profile (160x120, lockstep, oracle mono) and
+scale, layout seed), flies it closed loop at the CI profile (160x120, lockstep, the shipped CNN depth) and
 asserts no collision. On a failure hypothesis shrinks the field (smaller seed, lower density,
 thinner trunks) and replays the minimal failing example last.
 
 Regression hook: every failing example is remembered (``_FAILED``); the module fixture's
 teardown writes the LAST one (hypothesis' final replay = the minimal field) to
 ``fixtures/regressions/<name>.yaml`` as an ordinary scenario. ``test_regression`` then flies
-every YAML in fixtures/regressions/ as a parametrized test, so a field that once collided stays
-a test until the stack is fixed (commit the YAML; delete it only when it is obsolete). Set
+every YAML in fixtures/regressions/ as a parametrized test that must pass (no collision, the
+scenario's pass criteria met): a field that once collided stays a test after the fix
+(commit the YAML with the fix; delete it only when it is obsolete). Set
 ``HIL_NO_REGRESSION_WRITE=1`` to keep the tree clean while experimenting.
 """
 
@@ -116,3 +117,4 @@ def test_regression(path: Path, tmp_path: Path) -> None:
     summary, failures = fly_and_judge(sc, tmp_path / "flight")
     assert summary.get("error") is None, summary.get("error")
     assert not summary["collision"], f"{path.name}: {failures}"
+    assert failures == [], f"{path.name}: {failures}"
