@@ -7,11 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import vehicle.sim as vehicle_sim
+import vehicle.worlds as vehicle_worlds
 from avoidance.calibration import LEFT, RIGHT, load_calibration
 from avoidance.config import StereoConfig
-
-vehicle_sim = pytest.importorskip("vehicle.sim")
-vehicle_worlds = pytest.importorskip("vehicle.worlds")
 
 
 @pytest.mark.slow

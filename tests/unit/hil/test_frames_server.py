@@ -1,4 +1,3 @@
-import contextlib
 import socket
 
 import numpy as np
@@ -79,8 +78,26 @@ def test_no_client_times_out_with_url():
         server.wait_for_client(0.2)
 
 
-@settings(max_examples=50, deadline=None)
-@given(st.binary(min_size=fs.HEADER_SIZE, max_size=fs.HEADER_SIZE))
+_MAGICS = (fs.MAGIC_FRAME, fs.MAGIC_ACK, fs.MAGIC_END)
+# random bytes, and random bytes behind a valid magic and version (else almost nothing is accepted)
+_headers = st.one_of(
+    st.binary(min_size=fs.HEADER_SIZE, max_size=fs.HEADER_SIZE),
+    st.builds(lambda m, v, rest: m + v.to_bytes(2, "little") + rest, st.sampled_from(_MAGICS),
+              st.sampled_from([fs.VERSION, fs.VERSION + 1]),
+              st.binary(min_size=fs.HEADER_SIZE - 6, max_size=fs.HEADER_SIZE - 6)),
+)
+
+
+@settings(max_examples=100, deadline=None)
+@given(_headers)
 def test_garbage_header_never_crashes_beyond_transport_error(buf):
-    with contextlib.suppress(FrameTransportError):
-        fs.unpack_header(buf)
+    valid = buf[:4] in _MAGICS and int.from_bytes(buf[4:6], "little") == fs.VERSION
+    try:
+        magic, version, cam, enc, flags, seq, t_ns, w, h, n = fs.unpack_header(buf)
+    except FrameTransportError:
+        assert not valid
+        return
+    assert valid
+    repacked = fs.pack_header(magic, camera_id=cam, encoding=enc, flags=flags, seq=seq, capture_time_ns=t_ns,
+                              width=w, height=h, payload_len=n)
+    assert repacked == buf[:10] + bytes(2) + buf[12:]  # every field read back as sent (reserved is 0)
