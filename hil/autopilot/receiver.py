@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -48,6 +49,19 @@ class OffboardState:
     thrust: float = 0.0
     kind: str | None = None  # "position", "velocity", "acceleration", "attitude", "rates"
     last_ns: int | None = None
+
+
+@dataclass(frozen=True)
+class CommandArgs:
+    """A command's parameters as PX4 reads them: param1-4, then x/y/z (param5-7; for
+    COMMAND_INT degrees from degE7, NaN when unset; altitude AMSL), at sim time ``t``."""
+
+    t: int
+    p: list[float]
+    p5: float
+    p6: float
+    p7: float
+    health: Health
 
 
 class MavlinkReceiver:
@@ -277,6 +291,16 @@ class MavlinkReceiver:
             self.ap.counters["other_target"] += 1
             self._ack(link, msg, FAILED)
             return
+        args = self._command_args(msg, is_int)
+        handler = _COMMAND_HANDLERS.get(cmd)
+        if handler is None:
+            self.ap.counters["unsupported_commands"] += 1
+            self._ack(link, msg, UNSUPPORTED)
+            return
+        self._ack(link, msg, handler(self, link, args))
+
+    def _command_args(self, msg: MAVLink_message, is_int: bool) -> CommandArgs:
+        """COMMAND_LONG / COMMAND_INT parameters as PX4 reads them, at the current sim time."""
         p = [float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4)]
         if is_int:  # PX4 handle_message_command_int: x, y are degE7 (INT32_MAX: unset), z as is
             x, y = int(msg.x), int(msg.y)
@@ -289,65 +313,75 @@ class MavlinkReceiver:
             frame = M.MAV_FRAME_GLOBAL
         if frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) and math.isfinite(p7):
             p7 += self.ap.cfg.home_alt_m - self.ap.home_ned[2]  # relative to home -> AMSL
-        t = self.ap.time_ns
-        h = self.ap.refresh_health()
-        cm = self.ap.commander
-        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            self._ack(link, msg, self._arm_disarm(t, p, h))
-        elif cmd == M.MAV_CMD_NAV_TAKEOFF:
-            self._ack(link, msg, cm.takeoff(t, h, self.ap.navigator.takeoff_plan(t, self.ap.estimate, p7, p[3], p5, p6)))
-        elif cmd == M.MAV_CMD_NAV_LAND:
-            res = cm.land(t, h)
-            if res == ACCEPTED:
-                self.ap.emit(t, "Landing at current position", SEV_INFO)
-            self._ack(link, msg, res)
-        elif cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            res = cm.request_mode(t, "AUTO.RTL", h)
-            if res == ACCEPTED:
-                self.ap.emit(t, "Returning to launch", SEV_INFO)
-            self._ack(link, msg, res)
-        elif cmd == M.MAV_CMD_DO_SET_MODE:
-            self._ack(link, msg, self._set_mode(t, p, h))
-        elif cmd == M.MAV_CMD_DO_REPOSITION:
-            self._ack(link, msg, self._reposition(t, p, p5, p6, p7, h))
-        elif cmd == M.MAV_CMD_DO_SET_HOME:
-            self._ack(link, msg, self._set_home(p, p5, p6, p7))
-        elif cmd == M.MAV_CMD_DO_FLIGHTTERMINATION:
-            self._ack(link, msg, self._termination(t, p[0]))
-        elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            # PX4 MavlinkReceiver::set_message_interval: HEARTBEAT and unknown ids -> FAILED.
-            mid = round(p[0]) if math.isfinite(p[0]) else -1
-            name = tm.ID_TO_NAME.get(mid)
-            if name is None or name not in tm.STREAMABLE or not math.isfinite(p[1]):
-                self._ack(link, msg, FAILED)
-                return
-            self.ap.schedules[link.name].set_interval_us(name, p[1], t)
-            self._ack(link, msg, ACCEPTED)
-        elif cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
-            mid = round(p[0]) if math.isfinite(p[0]) else 0
-            link.send(M.MAVLink_message_interval_message(mid & 0xFFFF, self._interval_us(link, mid)))
-            self._ack(link, msg, ACCEPTED)
-        elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
-            mid = round(p[0]) if math.isfinite(p[0]) else -1
-            if mid == M.MAVLINK_MSG_ID_MESSAGE_INTERVAL:  # PX4: REQUEST_MESSAGE(MESSAGE_INTERVAL, id)
-                req = round(p[1]) if math.isfinite(p[1]) else 0
-                link.send(M.MAVLink_message_interval_message(req & 0xFFFF, self._interval_us(link, req)))
-                self._ack(link, msg, ACCEPTED)
-                return
-            self._ack(link, msg, self._send_once(link, tm.ID_TO_NAME.get(mid)))
-        elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self._ack(link, msg, self._send_once(link, "AUTOPILOT_VERSION"))
-        elif cmd == M.MAV_CMD_REQUEST_PROTOCOL_VERSION:
-            # PX4 Mavlink::send_protocol_version: sent as MAVLink 2 even while the link is on 1.
-            link.send(tm.protocol_version(self.ap, link.mavlink2), force_mavlink2=True)
-            self._ack(link, msg, ACCEPTED)
-        elif cmd == M.MAV_CMD_GET_HOME_POSITION:
-            self._ack(link, msg, self._send_once(link, "HOME_POSITION"))
-        elif cmd == M.MAV_CMD_INJECT_FAILURE:
-            self._ack(link, msg, self.ap.failure.inject(t, p, self.ap.counters))
-        else:
-            self.ap.counters["unsupported_commands"] += 1
-            self._ack(link, msg, UNSUPPORTED)
+        return CommandArgs(self.ap.time_ns, p, p5, p6, p7, self.ap.refresh_health())
+
+    # One handler per command: each returns the MAV_RESULT the command is acknowledged with.
+    def _cmd_arm_disarm(self, link: UdpLink, a: CommandArgs) -> int:
+        return self._arm_disarm(a.t, a.p, a.health)
+
+    def _cmd_takeoff(self, link: UdpLink, a: CommandArgs) -> int:
+        plan = self.ap.navigator.takeoff_plan(a.t, self.ap.estimate, a.p7, a.p[3], a.p5, a.p6)
+        return self.ap.commander.takeoff(a.t, a.health, plan)
+
+    def _cmd_land(self, link: UdpLink, a: CommandArgs) -> int:
+        res = self.ap.commander.land(a.t, a.health)
+        if res == ACCEPTED:
+            self.ap.emit(a.t, "Landing at current position", SEV_INFO)
+        return res
+
+    def _cmd_return_to_launch(self, link: UdpLink, a: CommandArgs) -> int:
+        res = self.ap.commander.request_mode(a.t, "AUTO.RTL", a.health)
+        if res == ACCEPTED:
+            self.ap.emit(a.t, "Returning to launch", SEV_INFO)
+        return res
+
+    def _cmd_set_mode(self, link: UdpLink, a: CommandArgs) -> int:
+        return self._set_mode(a.t, a.p, a.health)
+
+    def _cmd_reposition(self, link: UdpLink, a: CommandArgs) -> int:
+        return self._reposition(a.t, a.p, a.p5, a.p6, a.p7, a.health)
+
+    def _cmd_set_home(self, link: UdpLink, a: CommandArgs) -> int:
+        return self._set_home(a.p, a.p5, a.p6, a.p7)
+
+    def _cmd_flight_termination(self, link: UdpLink, a: CommandArgs) -> int:
+        return self._termination(a.t, a.p[0])
+
+    def _cmd_set_message_interval(self, link: UdpLink, a: CommandArgs) -> int:
+        # PX4 MavlinkReceiver::set_message_interval: HEARTBEAT and unknown ids -> FAILED.
+        mid = round(a.p[0]) if math.isfinite(a.p[0]) else -1
+        name = tm.ID_TO_NAME.get(mid)
+        if name is None or name not in tm.STREAMABLE or not math.isfinite(a.p[1]):
+            return FAILED
+        self.ap.schedules[link.name].set_interval_us(name, a.p[1], a.t)
+        return ACCEPTED
+
+    def _cmd_get_message_interval(self, link: UdpLink, a: CommandArgs) -> int:
+        mid = round(a.p[0]) if math.isfinite(a.p[0]) else 0
+        link.send(M.MAVLink_message_interval_message(mid & 0xFFFF, self._interval_us(link, mid)))
+        return ACCEPTED
+
+    def _cmd_request_message(self, link: UdpLink, a: CommandArgs) -> int:
+        mid = round(a.p[0]) if math.isfinite(a.p[0]) else -1
+        if mid == M.MAVLINK_MSG_ID_MESSAGE_INTERVAL:  # PX4: REQUEST_MESSAGE(MESSAGE_INTERVAL, id)
+            req = round(a.p[1]) if math.isfinite(a.p[1]) else 0
+            link.send(M.MAVLink_message_interval_message(req & 0xFFFF, self._interval_us(link, req)))
+            return ACCEPTED
+        return self._send_once(link, tm.ID_TO_NAME.get(mid))
+
+    def _cmd_request_autopilot_capabilities(self, link: UdpLink, a: CommandArgs) -> int:
+        return self._send_once(link, "AUTOPILOT_VERSION")
+
+    def _cmd_request_protocol_version(self, link: UdpLink, a: CommandArgs) -> int:
+        # PX4 Mavlink::send_protocol_version: sent as MAVLink 2 even while the link is on 1.
+        link.send(tm.protocol_version(self.ap, link.mavlink2), force_mavlink2=True)
+        return ACCEPTED
+
+    def _cmd_get_home_position(self, link: UdpLink, a: CommandArgs) -> int:
+        return self._send_once(link, "HOME_POSITION")
+
+    def _cmd_inject_failure(self, link: UdpLink, a: CommandArgs) -> int:
+        return self.ap.failure.inject(a.t, a.p, self.ap.counters)
 
     def _send_once(self, link: UdpLink, name: str | None) -> int:
         """REQUEST_MESSAGE: PX4 sends the message, then ACKs (handle_request_message_command);
@@ -414,3 +448,25 @@ class MavlinkReceiver:
             return DENIED
         self.ap.set_home((n, e, d))
         return ACCEPTED
+
+
+CommandHandler = Callable[[MavlinkReceiver, UdpLink, CommandArgs], int]
+
+#: MAV_CMD id -> its handler; every other command is UNSUPPORTED.
+_COMMAND_HANDLERS: dict[int, CommandHandler] = {
+    M.MAV_CMD_COMPONENT_ARM_DISARM: MavlinkReceiver._cmd_arm_disarm,
+    M.MAV_CMD_NAV_TAKEOFF: MavlinkReceiver._cmd_takeoff,
+    M.MAV_CMD_NAV_LAND: MavlinkReceiver._cmd_land,
+    M.MAV_CMD_NAV_RETURN_TO_LAUNCH: MavlinkReceiver._cmd_return_to_launch,
+    M.MAV_CMD_DO_SET_MODE: MavlinkReceiver._cmd_set_mode,
+    M.MAV_CMD_DO_REPOSITION: MavlinkReceiver._cmd_reposition,
+    M.MAV_CMD_DO_SET_HOME: MavlinkReceiver._cmd_set_home,
+    M.MAV_CMD_DO_FLIGHTTERMINATION: MavlinkReceiver._cmd_flight_termination,
+    M.MAV_CMD_SET_MESSAGE_INTERVAL: MavlinkReceiver._cmd_set_message_interval,
+    M.MAV_CMD_GET_MESSAGE_INTERVAL: MavlinkReceiver._cmd_get_message_interval,
+    M.MAV_CMD_REQUEST_MESSAGE: MavlinkReceiver._cmd_request_message,
+    M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: MavlinkReceiver._cmd_request_autopilot_capabilities,
+    M.MAV_CMD_REQUEST_PROTOCOL_VERSION: MavlinkReceiver._cmd_request_protocol_version,
+    M.MAV_CMD_GET_HOME_POSITION: MavlinkReceiver._cmd_get_home_position,
+    M.MAV_CMD_INJECT_FAILURE: MavlinkReceiver._cmd_inject_failure,
+}
