@@ -36,8 +36,15 @@ class MonoConfig(_Strict):
     estimator: Literal["oracle", "cnn"] = "oracle"
     weights: Path | None = Field(default=None, description="CNN weights (None: the package default)")
     cnn_threads: int = Field(
-        default=2, ge=1, le=64,
-        description="torch threads of the CNN, fixed so results do not depend on OMP_NUM_THREADS (determinism)",
+        default=1, ge=1, le=64,
+        description=(
+            "torch threads of the CNN, fixed so results do not depend on OMP_NUM_THREADS (determinism); "
+            "1 is the fastest in the loop on 2 cores, where the harness (or a second flight) needs the other"
+        ),
+    )
+    opencv_threads: int = Field(
+        default=1, ge=0, le=64,
+        description="OpenCV threads of stereo and superpixels (cv2.setNumThreads; 0 = OpenCV's default)",
     )
     oracle: OracleConfig = OracleConfig()
 

@@ -13,6 +13,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -108,6 +109,8 @@ class AvoidancePipeline:
         self.cfg = cfg
         self.calib = calib
         self.mono = mono
+        if cfg.mono.opencv_threads:
+            cv2.setNumThreads(cfg.mono.opencv_threads)
         self.filter = ScaleOffsetFilter(cfg.refine)
         self.heading = HeadingController(cfg.avoid)
         self._geo: dict[tuple[int, int], _Geometry] = {(calib.image_width, calib.image_height): _Geometry(calib, cfg)}

@@ -15,6 +15,7 @@ import struct
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -206,8 +207,13 @@ class FrameServer:
         timeout_s: float,
         service: Callable[[], None] | None = None,
         alive: Callable[[], bool] | None = None,
+        wake: Sequence[Any] = (),
     ) -> Ack:
-        """Block (wall clock, the runner's watchdog) until the next ack; ``service()`` runs while waiting."""
+        """Block (wall clock, the runner's watchdog) until the next ack; ``service()`` runs while waiting.
+
+        The wait sleeps in ``select`` on the frame socket and on ``wake`` (e.g. the autopilot's
+        MAVLink socket, so the stack's messages are serviced as they come) instead of polling:
+        a polling harness would take a core from the stack it is waiting for."""
         deadline = time.monotonic() + timeout_s
         while True:
             ack = self.poll_ack()
@@ -224,7 +230,7 @@ class FrameServer:
             if time.monotonic() > deadline:
                 raise LockstepTimeout(f"no answer from the stack within {timeout_s:.1f} s (wall)")
             assert self._conn is not None
-            select.select([self._conn], [], [], 0.0005)
+            select.select([self._conn, *wake], [], [], 0.02 if wake else 0.0005)
 
     def _drop(self) -> None:
         """Forget a broken connection (``connected`` turns false)."""

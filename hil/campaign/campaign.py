@@ -36,6 +36,8 @@ VARIANT_ORACLE = "oracle_depth"
 BASELINES = (VARIANT_STRAIGHT, VARIANT_ORACLE)
 ORACLE_PERFECT_FLAG = "--oracle-perfect"
 N_WORST = 5
+#: campaign flights end this long (sim s) after the goal, see CampaignConfig.end_after_goal_s
+END_AFTER_GOAL_S = 2.0
 
 
 def variant_scenario(base: Scenario, variant: str) -> Scenario:
@@ -68,6 +70,9 @@ class CampaignConfig:
     confidence: float = 0.95
     n_worst: int = N_WORST
     write_worst_reports: bool = True
+    #: a flight ends this long after it reached the goal (its outcome is decided); None flies
+    #: each mission to the end, landing included (``hil campaign --full-flights``)
+    end_after_goal_s: float | None = END_AFTER_GOAL_S
 
 
 @dataclass
@@ -88,7 +93,7 @@ def draw_fields(base: Scenario, n: int, seed: int, jitter: FieldJitter) -> list[
 
 
 def build_jobs(fields: Sequence[FieldDraw], variants: Sequence[str], out_dir: Path,
-               stack_command: list[str] | None) -> list[FlightJob]:
+               stack_command: list[str] | None, end_after_goal_s: float | None = None) -> list[FlightJob]:
     jobs: list[FlightJob] = []
     for v in variants:
         for f in fields:
@@ -97,6 +102,7 @@ def build_jobs(fields: Sequence[FieldDraw], variants: Sequence[str], out_dir: Pa
                 key=f"{v}/{f.index:04d}", group=v, index=f.index, seed=f.seed,
                 scenario=sc.model_dump(mode="json"), out_dir=str(out_dir / "flights" / v / f"{f.index:04d}"),
                 world_digest=f.world_digest, factors=f.factors, stack_command=stack_command,
+                end_after_goal_s=end_after_goal_s,
             ))
     return jobs
 
@@ -175,7 +181,7 @@ def run_campaign(
     variants = [VARIANT_AVOIDANCE, *BASELINES] if cfg.baselines else [VARIANT_AVOIDANCE]
     t0 = time.monotonic()
     fields = draw_fields(base, cfg.flights, cfg.seed, cfg.jitter)
-    jobs = build_jobs(fields, variants, out, cfg.stack_command)
+    jobs = build_jobs(fields, variants, out, cfg.stack_command, cfg.end_after_goal_s)
     outcomes = execute(jobs, workers=cfg.workers, scheduler=cfg.scheduler, fly_fn=fly_fn, on_done=on_done)
     wall = time.monotonic() - t0
     table = campaign_table(base, cfg, fields, outcomes, variants)

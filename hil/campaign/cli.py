@@ -9,6 +9,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from hil.campaign.campaign import END_AFTER_GOAL_S
+
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_HARNESS = 0, 1, 2, 3
 
 
@@ -46,6 +48,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     out = args.out or Path("runs") / "campaign" / f"{sc.name}-seed{args.seed}-n{args.flights}"
     cfg = CampaignConfig(flights=args.flights, seed=args.seed, out_dir=out, workers=args.workers,
                          scheduler=args.scheduler, baselines=args.baselines,
+                         end_after_goal_s=None if args.full_flights else END_AFTER_GOAL_S,
                          stack_command=shlex.split(args.stack_command) if args.stack_command else None)
     n_total = args.flights * (3 if args.baselines else 1)
     with progress_bar(n_total, f"campaign {sc.name}", args.quiet) as done:
@@ -101,6 +104,9 @@ def register(sub: Any) -> None:
     c.add_argument("--flights", type=int, default=20, help="fields to fly (per variant)")
     c.add_argument("--baselines", action=argparse.BooleanOptionalAction, default=True,
                    help="also fly the no-avoidance and oracle-depth baselines on the same fields")
+    c.add_argument("--full-flights", action="store_true",
+                   help=f"fly every mission to the end, landing included (default: a flight ends "
+                        f"{END_AFTER_GOAL_S:.0f} s after it reached the goal, when its outcome is decided)")
     c.add_argument("--max-collision-upper", type=float, default=None, help="fail (exit 1) when the collision rate's 95 %% upper bound exceeds this")
     c.add_argument("--min-goal-rate", type=float, default=None, help="fail (exit 1) when the goal rate is below this")
     _common(c)

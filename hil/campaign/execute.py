@@ -47,6 +47,7 @@ class FlightJob:
     stack_command: list[str] | None = None
     record_bag: bool = True
     frame_timeout_s: float = 30.0  # the runner's wall-clock watchdog for a hung stack
+    end_after_goal_s: float | None = None  # see FlightOptions.end_after_goal_s
 
 
 def _finite_min(a: Any) -> float | None:
@@ -74,7 +75,7 @@ def run_job(job: FlightJob, fly_fn: FlyFn | None = None, extra_checks: ChecksFn 
         sc = scenario_from_dict(job.scenario, f"{job.key}")
         opts = FlightOptions(out_dir=out, seed=job.seed, stack_command=job.stack_command,
                              record_images=False, record_bag=job.record_bag,
-                             frame_timeout_s=job.frame_timeout_s)
+                             frame_timeout_s=job.frame_timeout_s, end_after_goal_s=job.end_after_goal_s)
         result = fly_one(sc, opts)
         summary = dict(result.summary)
         record = result.record

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import select
 import shlex
 import shutil
 import socket
@@ -56,6 +57,10 @@ class FlightOptions:
     record_images: bool | None = None
     record_bag: bool = True
     duration_s: float | None = None
+    #: end the flight this long (sim s) after the goal is reached, instead of flying on until
+    #: landed: a campaign's outcome (reached, no collision on the way) is decided by then.
+    #: None (``hil fly``, acceptance) flies the whole mission, landing included.
+    end_after_goal_s: float | None = None
     progress: Callable[[float], None] | None = None
     extra_stack_args: list[str] = field(default_factory=list)
 
@@ -404,6 +409,13 @@ class Flight:
                     break
             if stack_gone_at is not None and sim.time_ns - stack_gone_at > AFTER_STACK_EXIT_S * 1e9:
                 break
+            if (
+                self.opt.end_after_goal_s is not None
+                and self.goal_time_ns is not None
+                and sim.time_ns - self.goal_time_ns > self.opt.end_after_goal_s * 1e9
+            ):
+                self._event(sim.time_ns, "end", f"{self.opt.end_after_goal_s:.1f} s after the goal: outcome decided")
+                break
             if self.opt.progress is not None and tick % 240 == 0:
                 self.opt.progress(sim.time_ns / duration_ns)
         self.sim_end_ns = sim.time_ns
@@ -430,7 +442,9 @@ class Flight:
         """Wait for the ack of one frame at its gate; False when the stack is gone or hung."""
         seq, capture_ns, _gate = item
         try:
-            ack = self.server.wait_ack(self.opt.frame_timeout_s, service=self._service_stack, alive=self.stack.alive)
+            ack = self.server.wait_ack(
+                self.opt.frame_timeout_s, service=self._service_stack, alive=self.stack.alive, wake=self._wake_socks()
+            )
         except LockstepTimeout as exc:
             self._event(self.sim.time_ns, "stack_hung", f"frame {seq}: {exc}; stopping the stack")
             self.stack.stop(timeout_s=2.0)
@@ -445,13 +459,22 @@ class Flight:
         if ack.answered:
             ms = capture_ns // 1_000_000
             deadline = time.monotonic() + 0.5
+            wake = self._wake_socks()
             while ms not in self._setpoint_ms_seen and time.monotonic() < deadline:
-                time.sleep(0.0002)
+                if wake:
+                    select.select(wake, [], [], 0.01)
+                else:
+                    time.sleep(0.0002)
                 self._service_stack()
             if ms not in self._setpoint_ms_seen:
                 self._event(self.sim.time_ns, "protocol", f"frame {seq} acked as answered but no setpoint arrived")
         self._setpoint_ms_seen = {x for x in self._setpoint_ms_seen if x > capture_ns // 1_000_000}
         return True
+
+    def _wake_socks(self) -> list[Any]:
+        """The stack's MAVLink socket: a wait for the stack sleeps until it has sent something."""
+        sock = self.ap.links["offboard"].sock
+        return [] if sock is None else [sock]
 
     def _drain_autopilot_events(self) -> None:
         evs = self.ap.events

@@ -97,3 +97,21 @@ def test_replay_of_a_recorded_flight_gives_the_recorded_commands(hil_fly, tmp_pa
     assert code == 0, out
     assert out["matched"] > 50 and out["missing"] == 0
     assert out["max_velocity_diff_mps"] < 1e-6
+
+
+def test_a_campaign_flight_ends_once_its_outcome_is_decided(tmp_path):
+    """``end_after_goal_s`` (campaigns) ends the flight that long after the goal instead of
+    flying on through the landing; without it (``hil fly``) the mission runs to the end."""
+    from hil.runner import FlightOptions, fly
+    from hil.scenario import load_scenario
+
+    sc = load_scenario("open_field")
+    res = fly(sc, FlightOptions(out_dir=tmp_path / "early", mono="oracle", record_images=False, end_after_goal_s=1.0))
+    s = res.summary
+    assert s["error"] is None and s["goal_reached"] and not s["collision"]
+    assert 1.0 < s["sim_time_s"] - s["time_to_goal_s"] <= 1.1
+    assert [e for e in res.record.events if e.kind == "end"]
+    full = fly(sc, FlightOptions(out_dir=tmp_path / "full", mono="oracle", record_images=False))
+    # the full mission lands first: it runs on past the goal by more than the descent alone takes
+    assert full.summary["sim_time_s"] - full.summary["time_to_goal_s"] > 3.0
+    assert full.summary["time_to_goal_s"] == s["time_to_goal_s"]
