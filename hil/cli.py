@@ -61,11 +61,29 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
+    from hil.record import RecordError
+    from hil.record.cameras import camera_topics
     from hil.replay import run_replay
 
-    return run_replay(
-        Path(args.bag), out=args.out, stack_command=args.stack_command, mono=args.mono, calibration=args.calibration
-    )
+    try:
+        topics = camera_topics(left=args.left_topic, right=args.right_topic, topics_file=args.topics)
+        return run_replay(
+            Path(args.bag), out=args.out, stack_command=args.stack_command, mono=args.mono,
+            calibration=args.calibration, topics=topics, min_answered=args.min_answered,
+        )
+    except RecordError as exc:  # the bag or the topics file is not what we can read
+        print(f"hil replay: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+def _share(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected a share between 0 and 1, got '{text}'") from exc
+    if not 0.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a share between 0 and 1, got {text}")
+    return v
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -94,11 +112,18 @@ def build_parser() -> argparse.ArgumentParser:
     chk.set_defaults(func=_cmd_check)
 
     rp = sub.add_parser("replay", help="feed a recorded bag's cameras to the stack open loop and compare commands")
-    rp.add_argument("bag", help="a flight's bag folder (runs/fly/.../bag)")
+    rp.add_argument("bag", help="a flight's report or bag folder (runs/fly/.../bag), or any rosbag2 (sqlite3, MCAP)")
     rp.add_argument("--out", type=Path, default=None)
     rp.add_argument("--stack-command", default=None)
     rp.add_argument("--mono", choices=["oracle", "cnn"], default=None, help="default: oracle when the bag has depth")
-    rp.add_argument("--calibration", type=Path, default=None, help="rig calibration (default: rig.yaml beside the bag)")
+    rp.add_argument("--calibration", type=Path, default=None,
+                    help="rig calibration (default: rig.yaml beside a flight's bag, else the bag's CameraInfo + /tf_static)")
+    rp.add_argument("--left-topic", default=None, help="left camera topic (Image or CompressedImage; NAME/compressed also matches)")
+    rp.add_argument("--right-topic", default=None, help="right camera topic")
+    rp.add_argument("--topics", type=Path, default=None,
+                    help="YAML with left, right (optional left_depth, right_depth, left_info, right_info)")
+    rp.add_argument("--min-answered", type=_share, default=0.9, metavar="SHARE",
+                    help="fail when the stack answered fewer than this share of the frame sets (default 0.9)")
     rp.set_defaults(func=_cmd_replay)
 
     from hil.autopilot import serve

@@ -32,6 +32,7 @@ from hil.errors import FrameTransportError, HilError, LockstepTimeout
 from hil.faults import UNIT_AVOIDANCE, CameraFaultInjector
 from hil.frames_server import CAM_LEFT, CAM_RIGHT, ENC_DEPTH32F, ENC_RGB8, FrameServer, Image
 from hil.process import ManagedProcess
+from hil.runner.stack_link import named_value, stack_argv
 from hil.scenario import Scenario
 from vehicle import frames
 
@@ -177,29 +178,19 @@ class Flight:
         self.start_enu = start
         self.goal_enu = goal
         goal_ned = frames.enu_to_ned(goal - start)
-        argv = list(self.opt.stack_command or self.sc.stack.command or default_stack_command())
-        argv += [
-            "--mavlink",
-            f"udpin:127.0.0.1:{self.stack_port}",
-            "--camera",
-            self.server.url,
-            "--calibration",
-            str(self.calibration_path),
-            "--goal",
-            f"{goal_ned[0]:.3f},{goal_ned[1]:.3f}",
-            "--mono",
-            self.opt.mono or self.sc.stack.mono,
-            "--seed",
-            str(self.seed),
-            "--altitude",
-            f"{self.sc.flight_altitude_m:.3f}",
-        ]
-        if self.sc.stack.config:
-            argv += ["--config", self.sc.stack.config]
-        if self.sc.stack.kind == "straight":
-            argv += ["--baseline", "straight"]
-        argv += list(self.sc.stack.extra_args) + list(self.opt.extra_stack_args)
-        self.stack_argv = argv
+        self.stack_argv = argv = stack_argv(
+            self.opt.stack_command or self.sc.stack.command or default_stack_command(),
+            mavlink_port=self.stack_port,
+            camera_url=self.server.url,
+            calibration=str(self.calibration_path),
+            goal_ned=[float(x) for x in goal_ned],
+            mono=self.opt.mono or self.sc.stack.mono,
+            seed=self.seed,
+            altitude_m=self.sc.flight_altitude_m,
+            config=self.sc.stack.config,
+            baseline="straight" if self.sc.stack.kind == "straight" else None,
+            extra=[*self.sc.stack.extra_args, *self.opt.extra_stack_args],
+        )
         self.stack = ManagedProcess(argv, self.out / "stack.log", name="stack")
         if self.opt.record_bag:
             from hil.record import FlightRecorder
@@ -256,9 +247,7 @@ class Flight:
                         frame=int(m.coordinate_frame),
                     )
             elif mtype == "NAMED_VALUE_FLOAT":
-                name = m.name.decode() if isinstance(m.name, bytes) else str(m.name)
-                name = name.rstrip("\x00")
-                tv = int(m.time_boot_ms) * 1_000_000
+                name, tv, _value = named_value(m)
                 self.stack_values.setdefault(name, []).append((tv, float(m.value)))
                 if self._recorder is not None:
                     self._recorder.add_stack_value(tv, name, float(m.value))

@@ -1,0 +1,96 @@
+"""``hil replay`` on bags written independently of the harness (rosbags only), through the real
+stack: it must reach cruise on a camera-only bag and answer the frames; a replay in which the
+stack answers nothing must fail and say why."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "unit" / "hil" / "record"))
+from hil_record_camera_bags import write_camera_bag  # noqa: E402
+
+from hil.cli import main  # noqa: E402
+from hil.record.cameras import CameraTopics  # noqa: E402
+from hil.replay import run_replay  # noqa: E402
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+BAGS = {
+    "bgr8-sqlite3": dict(storage="sqlite3", encoding="bgr8"),
+    "jpeg-compressed-mcap": dict(storage="mcap", compressed="jpeg",
+                                 left_topic="/camera/left/image_raw", right_topic="/camera/right/image_raw"),
+    "mono8-sqlite3": dict(storage="sqlite3", encoding="mono8"),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(BAGS))
+def test_independent_bag_replays_with_90_percent_answered(tmp_path, kind):
+    opts = BAGS[kind]
+    bag = write_camera_bag(tmp_path / kind, n=30, **opts)  # type: ignore[arg-type]
+    topics = None if "left_topic" in opts else CameraTopics(left="/stereo/left/image_raw",
+                                                              right="/stereo/right/image_raw")
+    code = run_replay(bag, out=tmp_path / "out", topics=topics, quiet=True)
+    out = json.loads((tmp_path / "out" / "replay.json").read_text())
+    assert code == 0, out["reasons"]
+    assert out["frames"] == 30 and out["harness_bag"] is False
+    assert out["answered"] / out["frames"] >= 0.9, out
+    assert out["answered_share"] >= 0.9
+    # no recorded setpoints: the stack's commands are the report, one per answered frame
+    assert out["recorded_setpoints"] == 0
+    assert len(out["commands"]["t_s"]) == out["answered"]
+    assert out["commands"]["t_s"] == sorted(out["commands"]["t_s"])
+    assert 0.0 <= out["commands"]["t_s"][0] < 0.5 and out["commands"]["t_s"][-1] == pytest.approx(2.9)
+    assert "p_coll" in out["commands"]["values"]
+    assert (tmp_path / "out" / "commands.png").stat().st_size > 10_000
+    assert (tmp_path / "out" / "rig.yaml").exists()  # calibration from CameraInfo + /tf_static
+    log = (tmp_path / "out" / "stack.log").read_text()
+    assert "phase warmup -> fly" in log  # it reached cruise
+
+
+NEVER_ANSWERS = """
+import sys
+from avoidance.camera.base import open_source
+from avoidance.errors import StreamEndedError
+src = open_source(sys.argv[sys.argv.index("--camera") + 1])
+try:
+    while True:
+        fs = src.read(1.0)
+        if fs is not None:
+            src.ack(fs, False)
+except StreamEndedError:
+    pass
+"""
+
+
+def test_a_replay_the_stack_never_answered_fails_and_says_why(tmp_path, capsys):
+    bag = write_camera_bag(tmp_path / "b", n=12)
+    fake = tmp_path / "fake_stack.py"
+    fake.write_text(NEVER_ANSWERS)
+    code = main(["replay", str(bag), "--left-topic", "/stereo/left/image_raw", "--right-topic",
+                 "/stereo/right/image_raw", "--out", str(tmp_path / "out"),
+                 "--stack-command", f"{sys.executable} {fake}"])
+    out = json.loads((tmp_path / "out" / "replay.json").read_text())
+    printed = capsys.readouterr().out
+    assert code == 1 and out["passed"] is False and out["answered"] == 0
+    assert "answered 0 of the 12 frame sets" in printed and "fewer than the 90 % required" in printed
+    assert "FAIL" in printed
+
+
+def test_wrong_topic_names_exit_2_listing_the_bags_image_topics(tmp_path, capsys):
+    bag = write_camera_bag(tmp_path / "b", n=2)
+    code = main(["replay", str(bag), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "/camera/left/image_raw" in err and "/stereo/left/image_raw (Image)" in err
+
+
+def test_missing_calibration_exit_2_naming_what_is_missing(tmp_path, capsys):
+    bag = write_camera_bag(tmp_path / "b", n=2, with_tf=False)
+    code = main(["replay", str(bag), "--left-topic", "/stereo/left/image_raw", "--right-topic",
+                 "/stereo/right/image_raw", "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and "no /tf_static" in err and "--calibration" in err
