@@ -12,6 +12,7 @@ import math
 import os
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -68,6 +69,16 @@ class AutopilotState:
 
 
 class OffboardClient:
+    """The stack's one MAVLink connection to the autopilot.
+
+    Owns the pymavlink connection, what the autopilot last said (``ap``: heartbeat, pose,
+    attitude, home, landed state, status texts) and the COMMAND_ACKs waiting to be read;
+    sends heartbeats, commands (arm, take-off, mode, land), velocity + yaw setpoints and the
+    stack's NAMED_VALUE_FLOAT telemetry.
+    It does not decide anything: which setpoint to send, and when, is the caller's
+    (``avoidance.app``); it never reads cameras or touches the perception pipeline.
+    """
+
     def __init__(self, url: str, cfg: MavlinkConfig) -> None:
         self.cfg = cfg
         self.url = url
@@ -86,43 +97,58 @@ class OffboardClient:
         t = m.get_type()
         if t == "BAD_DATA":
             return
-        src_sys, src_comp = m.get_srcSystem(), m.get_srcComponent()
         if t == "HEARTBEAT":
-            if m.autopilot == mavlink.MAV_AUTOPILOT_INVALID or m.type in (
-                mavlink.MAV_TYPE_GCS,
-                mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
-            ):
-                return
-            if self.ap.system is None:
-                self.ap.system, self.ap.component = src_sys, src_comp
-            if src_sys != self.ap.system:
-                return
-            self.ap.last_heartbeat_wall = time.monotonic()
-            self.ap.armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            self.ap.custom_mode = int(m.custom_mode)
+            self._on_heartbeat(m)
             return
-        if self.ap.system is not None and src_sys != self.ap.system:
+        if self.ap.system is not None and m.get_srcSystem() != self.ap.system:
             return
-        if t == "LOCAL_POSITION_NED":
-            self.ap.poses.append(Pose(int(m.time_boot_ms), (m.x, m.y, m.z), (m.vx, m.vy, m.vz)))
-            self.ap.newest_ms = max(self.ap.newest_ms, int(m.time_boot_ms))
-        elif t == "ATTITUDE":
-            self.ap.yaws.append((int(m.time_boot_ms), float(m.yaw)))
-            self.ap.tilts.append((int(m.time_boot_ms), float(m.roll), float(m.pitch)))
-            self.ap.newest_ms = max(self.ap.newest_ms, int(m.time_boot_ms))
-        elif t == "ESTIMATOR_STATUS":
-            self.ap.estimator_flags = int(m.flags)
-        elif t == "HOME_POSITION":
-            self.ap.home_alt_m = m.altitude / 1000.0
-        elif t == "GLOBAL_POSITION_INT":
-            self.ap.global_alt_m = m.alt / 1000.0
-            self.ap.relative_alt_m = m.relative_alt / 1000.0
-        elif t == "EXTENDED_SYS_STATE":
-            self.ap.landed_state = int(m.landed_state)
-        elif t == "COMMAND_ACK":
-            self._acks.append(m)
-        elif t == "STATUSTEXT":
-            self.ap.status_texts.append(str(m.text))
+        handler = _HANDLERS.get(t)
+        if handler is not None:
+            handler(self, m)
+
+    def _on_heartbeat(self, m: Any) -> None:
+        """The first autopilot heard is the one flown with; GCSs and onboard computers are not."""
+        if m.autopilot == mavlink.MAV_AUTOPILOT_INVALID or m.type in (
+            mavlink.MAV_TYPE_GCS,
+            mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+        ):
+            return
+        src_sys = m.get_srcSystem()
+        if self.ap.system is None:
+            self.ap.system, self.ap.component = src_sys, m.get_srcComponent()
+        if src_sys != self.ap.system:
+            return
+        self.ap.last_heartbeat_wall = time.monotonic()
+        self.ap.armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        self.ap.custom_mode = int(m.custom_mode)
+
+    def _on_local_position(self, m: Any) -> None:
+        self.ap.poses.append(Pose(int(m.time_boot_ms), (m.x, m.y, m.z), (m.vx, m.vy, m.vz)))
+        self.ap.newest_ms = max(self.ap.newest_ms, int(m.time_boot_ms))
+
+    def _on_attitude(self, m: Any) -> None:
+        self.ap.yaws.append((int(m.time_boot_ms), float(m.yaw)))
+        self.ap.tilts.append((int(m.time_boot_ms), float(m.roll), float(m.pitch)))
+        self.ap.newest_ms = max(self.ap.newest_ms, int(m.time_boot_ms))
+
+    def _on_estimator_status(self, m: Any) -> None:
+        self.ap.estimator_flags = int(m.flags)
+
+    def _on_home_position(self, m: Any) -> None:
+        self.ap.home_alt_m = m.altitude / 1000.0
+
+    def _on_global_position(self, m: Any) -> None:
+        self.ap.global_alt_m = m.alt / 1000.0
+        self.ap.relative_alt_m = m.relative_alt / 1000.0
+
+    def _on_extended_sys_state(self, m: Any) -> None:
+        self.ap.landed_state = int(m.landed_state)
+
+    def _on_command_ack(self, m: Any) -> None:
+        self._acks.append(m)
+
+    def _on_statustext(self, m: Any) -> None:
+        self.ap.status_texts.append(str(m.text))
 
     def poll(self, timeout_s: float = 0.0) -> int:
         """Handle every message waiting (and wait up to ``timeout_s`` wall for the first)."""
@@ -251,3 +277,16 @@ class OffboardClient:
 
     def close(self) -> None:
         self.conn.close()
+
+
+#: message type -> what it updates (HEARTBEAT is handled first, every other type is ignored)
+_HANDLERS: dict[str, Callable[[OffboardClient, Any], None]] = {
+    "LOCAL_POSITION_NED": OffboardClient._on_local_position,
+    "ATTITUDE": OffboardClient._on_attitude,
+    "ESTIMATOR_STATUS": OffboardClient._on_estimator_status,
+    "HOME_POSITION": OffboardClient._on_home_position,
+    "GLOBAL_POSITION_INT": OffboardClient._on_global_position,
+    "EXTENDED_SYS_STATE": OffboardClient._on_extended_sys_state,
+    "COMMAND_ACK": OffboardClient._on_command_ack,
+    "STATUSTEXT": OffboardClient._on_statustext,
+}
