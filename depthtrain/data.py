@@ -12,6 +12,7 @@ Generated data lives under ``runs/`` (gitignored); only a tiny test set is commi
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -73,6 +74,34 @@ class DepthSet:
             raise DatasetError(f"{path}: missing array {exc}") from exc
         except (OSError, ValueError) as exc:
             raise DatasetError(f"cannot read data set {path}: {exc}") from exc
+
+
+class DepthSetBuilder:
+    """Collects captures (both cameras of one pose share a ``pair`` index) into a DepthSet."""
+
+    def __init__(self) -> None:
+        self._rgb: list[NDArray[np.uint8]] = []
+        self._depth: list[NDArray[np.float32]] = []
+        self._camera: list[int] = []
+        self._pair: list[int] = []
+        self._world_seed: list[int] = []
+        self._next_pair = 0
+
+    def add_capture(self, images: Sequence[tuple[int, NDArray[np.uint8], NDArray[np.float32]]],
+                    world_seed: int) -> None:
+        """One pose: ``(camera_id, rgb, depth)`` of each camera, in camera order."""
+        for cam, rgb, depth in images:
+            self._rgb.append(rgb)
+            self._depth.append(depth)
+            self._camera.append(cam)
+            self._pair.append(self._next_pair)
+            self._world_seed.append(int(world_seed))
+        self._next_pair += 1
+
+    def build(self, style: str) -> DepthSet:
+        return DepthSet(np.stack(self._rgb), np.stack(self._depth), np.array(self._camera, dtype=np.int8),
+                        np.array(self._pair, dtype=np.int32), np.array(self._world_seed, dtype=np.int64),
+                        style)
 
 
 def concat(sets: list[DepthSet], style: str) -> DepthSet:

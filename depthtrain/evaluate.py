@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import platform
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -79,6 +79,30 @@ def rig_for_split(split: str, width: int, height: int) -> RigGeometry:
     return RigGeometry(width=width, height=height, hfov_deg=spec.hfov_deg, yaw_deg=spec.yaw_deg)
 
 
+def _median_baseline(gts: list[np.ndarray]) -> list[np.ndarray]:
+    """Each image's own median valid ground-truth depth as a constant image (1 m if none)."""
+    preds = []
+    for g in gts:
+        v = g[(g > 0) & (g <= MAX_DEPTH_M)]
+        preds.append(np.full(g.shape, float(np.median(v)) if v.size else 1.0, np.float32))
+    return preds
+
+
+def _add_metrics(acc: list[DepthMetrics], preds: Sequence[np.ndarray], gts: list[np.ndarray]) -> None:
+    """Metrics of each prediction whose ground truth has a valid pixel."""
+    for pr, g in zip(preds, gts, strict=True):
+        if np.any((g > 0) & (g <= MAX_DEPTH_M)):
+            acc.append(depth_metrics(pr, g, max_depth_m=MAX_DEPTH_M))
+
+
+def _pair_indices(data: DepthSet, p: int) -> np.ndarray:
+    """The two images of pair ``p``, left (camera 0) first."""
+    idx = np.nonzero(data.pair == p)[0]
+    if len(idx) != 2:
+        raise DatasetError(f"pair {p} of {data.style} has {len(idx)} images, expected 2")
+    return idx[np.argsort(data.camera[idx])]
+
+
 def evaluate_set(
     data: DepthSet, estimator: CnnDepthEstimator | None, rig: RigGeometry | RigCalibration,
     refine: bool,
@@ -88,32 +112,17 @@ def evaluate_set(
     ref_m: list[DepthMetrics] = []
     ideal_m: list[DepthMetrics] = []
     refiner = StackRefiner(rig) if refine and estimator is not None else None
-    pairs = sorted(set(data.pair.tolist()))
-    for p in pairs:
-        idx = np.nonzero(data.pair == p)[0]
-        if len(idx) != 2:
-            raise DatasetError(f"pair {p} of {data.style} has {len(idx)} images, expected 2")
-        idx = idx[np.argsort(data.camera[idx])]
+    for p in sorted(set(data.pair.tolist())):
+        idx = _pair_indices(data, p)
         gts = [data.depth[i] for i in idx]
         if estimator is None:
-            preds = []
-            for g in gts:
-                v = g[(g > 0) & (g <= MAX_DEPTH_M)]
-                preds.append(np.full(g.shape, float(np.median(v)) if v.size else 1.0, np.float32))
+            preds = _median_baseline(gts)
         else:
             preds = estimator.estimate_batch([data.rgb[i] for i in idx])
-        for pr, g in zip(preds, gts, strict=True):
-            if np.any((g > 0) & (g <= MAX_DEPTH_M)):
-                mono_m.append(depth_metrics(pr, g, max_depth_m=MAX_DEPTH_M))
+        _add_metrics(mono_m, preds, gts)
         if refiner is not None:
-            rl, rr = refiner.refine_pair((data.rgb[idx[0]], data.rgb[idx[1]]), (preds[0], preds[1]))
-            for pr, g in zip((rl, rr), gts, strict=True):
-                if np.any((g > 0) & (g <= MAX_DEPTH_M)):
-                    ref_m.append(depth_metrics(pr, g, max_depth_m=MAX_DEPTH_M))
-            il, ir = refiner.refine_pair_ideal((gts[0], gts[1]), (preds[0], preds[1]), seed=int(p))
-            for pr, g in zip((il, ir), gts, strict=True):
-                if np.any((g > 0) & (g <= MAX_DEPTH_M)):
-                    ideal_m.append(depth_metrics(pr, g, max_depth_m=MAX_DEPTH_M))
+            _add_metrics(ref_m, refiner.refine_pair((data.rgb[idx[0]], data.rgb[idx[1]]), (preds[0], preds[1])), gts)
+            _add_metrics(ideal_m, refiner.refine_pair_ideal((gts[0], gts[1]), (preds[0], preds[1]), seed=int(p)), gts)
     out: dict[str, object] = {"mono": mean_metrics(mono_m).as_dict(), "images": len(mono_m)}
     if refiner is not None:
         out["refined"] = mean_metrics(ref_m).as_dict()

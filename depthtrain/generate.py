@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from depthtrain.data import DepthSet, concat
+from depthtrain.data import DepthSet, DepthSetBuilder, concat
 from depthtrain.scenes import (
     SEEN_STYLES,
     STYLES,
@@ -50,8 +50,7 @@ def render_set(
     height: int, seed: int, name: str, tex_dir: Path | None = None,
 ) -> DepthSet:
     """Worlds ``world_seeds`` cycling through ``styles``, ``poses_per_world`` captures each."""
-    rgbs, depths, cams, pairs, wseeds = [], [], [], [], []
-    pair = 0
+    out = DepthSetBuilder()
     for k, ws in enumerate(world_seeds):
         style = styles[k % len(styles)]
         spec = STYLES[style]
@@ -60,17 +59,11 @@ def render_set(
         try:
             rng = np.random.default_rng([seed, int(ws), 7])
             for pos, yaw, pitch in flight_poses(scene, poses_per_world, rng):
-                for cam, (rgb, depth) in enumerate(render_rig(scene, pos, yaw, pitch, rig)):
-                    rgbs.append(rgb)
-                    depths.append(depth)
-                    cams.append(cam)
-                    pairs.append(pair)
-                    wseeds.append(int(ws))
-                pair += 1
+                images = render_rig(scene, pos, yaw, pitch, rig)
+                out.add_capture([(cam, rgb, depth) for cam, (rgb, depth) in enumerate(images)], int(ws))
         finally:
             scene.close()
-    return DepthSet(np.stack(rgbs), np.stack(depths), np.array(cams, dtype=np.int8),
-                    np.array(pairs, dtype=np.int32), np.array(wseeds, dtype=np.int64), name)
+    return out.build(name)
 
 
 def generate_all(

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import pybullet as pb
 
-from depthtrain.data import DepthSet
+from depthtrain.data import DepthSet, DepthSetBuilder
 from depthtrain.errors import DatasetError
 
 HARNESS_WORLDS: tuple[str, ...] = ("forest_25", "boxes", "walls", "obstacles3d")
@@ -72,8 +72,7 @@ def render_harness_set(
     from vehicle.rig import RigConfig
     from vehicle.sim import SimConfig, Simulation
     cfg = SimConfig(rig=RigConfig(preset=rig_preset, resolution=resolution))  # type: ignore[arg-type]
-    rgbs, depths, cams, pairs, wseeds = [], [], [], [], []
-    pair = 0
+    out = DepthSetBuilder()
     for k, ws in enumerate(seeds):
         world: Any = harness_world(worlds[k % len(worlds)], int(ws))
         rng = np.random.default_rng([seed, int(ws), 11])
@@ -96,17 +95,10 @@ def render_harness_set(
                 if sim.min_clearance_m() < 0.5:
                     continue
                 frame = sim.rig.render(sim)
-                for cam in (frame.left, frame.right):
-                    d = np.where(cam.depth >= far * 0.999, 0.0, cam.depth).astype(np.float32)
-                    rgbs.append(cam.rgb)
-                    depths.append(d)
-                    cams.append(cam.camera_id)
-                    pairs.append(pair)
-                    wseeds.append(int(ws))
-                pair += 1
+                out.add_capture([(cam.camera_id, cam.rgb, np.where(cam.depth >= far * 0.999, 0.0, cam.depth)
+                                  .astype(np.float32)) for cam in (frame.left, frame.right)], int(ws))
                 got += 1
-    return DepthSet(np.stack(rgbs), np.stack(depths), np.array(cams, dtype=np.int8),
-                    np.array(pairs, dtype=np.int32), np.array(wseeds, dtype=np.int64), "harness")
+    return out.build("harness")
 
 
 def harness_calibration_yaml(resolution: str, path: Path, rig_preset: str = "sim") -> Path:

@@ -1,11 +1,15 @@
 """Procedural PyBullet scenes rendered through a wide stereo rig: (RGB, z-depth) pairs.
 
-Why this module exists: the generator renders through the rig geometry of docs/interfaces.md
-(two cameras at the body origin +- half a baseline, yawed outward, OpenCV optical frame, z-depth
-in metres) with PyBullet's CPU TinyRenderer, the same renderer the vehicle's rig uses. When this
-was written, vehicle/ had no worlds or rig yet, so the scene families are built here; the camera
-model (vertical FOV from the horizontal one, depth-buffer linearisation) follows the same
-conventions, so a network trained here sees the same kind of image as the stack in the harness.
+The procedural half of the depth data; depthtrain.harness_data is the other half, rendered by
+vehicle/ itself (its worlds and StereoRig: what the stack flies in). These styles are what
+vehicle/ cannot render: their own palettes, textures (bricks, stripes, checker, sand, ...),
+lighting and shadows, spheres and lying capsules, the 110 deg rig. The shipped weights were
+trained on them (fixtures/depthnet/MODEL_CARD.md, stage A) and docs/depth.md's seen / unseen
+columns are measured on them, so the output must stay as it is: a change here changes data
+that ci/train_depth and ci/eval_depth reproduce. The camera model follows the rig conventions
+of docs/interfaces.md (two cameras at the body origin +- half a baseline, yawed outward,
+z-depth in metres, PyBullet's TinyRenderer) but is its own (``RigGeometry``: no mount offset,
+PyBullet's FOV projection, near 0.1 m / far 40 m).
 
 World styles (our analogue of KITTI = seen, vKITTI2 / DDAD / ApolloScape = unseen):
 
