@@ -69,6 +69,13 @@ class PassCriteria(_Strict):
 
 
 class Scenario(_Strict):
+    """One flight as data: world, vehicle and rig, stack, faults, timing and pass criteria.
+
+    A validated description (``fixtures/scenarios/*.yaml``, unknown keys rejected); the
+    ``world`` block is validated by vehicle.worlds when the scenario is loaded. It flies
+    nothing and judges nothing: the runner flies it and hil.checks judges the record.
+    """
+
     name: str
     description: str = ""
     seed: int = 0

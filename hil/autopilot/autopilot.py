@@ -87,6 +87,16 @@ COUNTER_NAMES = (
 
 
 class Autopilot:
+    """One emulated PX4 vehicle flying a simulation.
+
+    Owns its parameters, MAVLink links, estimator, commander, navigator, failure injector,
+    control cascade, mixer and tlog, and the sim time it last stepped to. It acts on the
+    simulation only through ``step()`` (motor commands, then one physics tick) and reads it
+    only through ``SimulatorLike``; it never reads its links inside ``step()`` (the runner
+    decides when MAVLink input takes effect, with ``service_links()``) and knows nothing of
+    cameras, frames or the stack.
+    """
+
     def __init__(self, sim: SimulatorLike, config: AutopilotConfig, seed: int) -> None:
         self.sim = sim
         self.cfg = config

@@ -91,6 +91,14 @@ EmitFn = Callable[[int, str, int], None]
 
 
 class Commander:
+    """The arming state, the flight mode and the failsafes (PX4's commander).
+
+    Owns ``armed``, ``mode`` and the failsafe / termination / lockdown flags and decides every
+    arm, mode and take-off/land request (a MAV_RESULT). It reads only what it is handed (sim
+    time, ``Health``, landed) and the parameters; it never touches sockets, the estimator, the
+    controllers or the physics, and speaks only through ``emit`` (STATUSTEXT).
+    """
+
     def __init__(self, params: Params, boot_mode: str, emit: EmitFn) -> None:
         if boot_mode not in FLYABLE_MODES:
             raise ValueError(f"boot_mode {boot_mode!r} is not one of {sorted(FLYABLE_MODES)}")

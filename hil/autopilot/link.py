@@ -50,6 +50,13 @@ class _Writer:
 
 
 class UdpLink:
+    """One MAVLink endpoint: a non-blocking UDP socket, its pymavlink codec and partner.
+
+    Owns the socket, the partner address (fixed once, as PX4 does), MAVLink 1/2 and signing
+    state, and the queue of datagrams held while ``hold`` is set (lockstep). It encodes,
+    sends and receives; what a message means is the receiver's and the autopilot's business.
+    """
+
     def __init__(
         self,
         cfg: LinkConfig,
