@@ -34,20 +34,26 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from pymavlink.dialects.v20 import common as M
 
 from hil.frames_server import CAM_LEFT, CAM_RIGHT, ENC_DEPTH32F, ENC_RGB8, Image
 from hil.scenario import Fault
 
-CAMERA_UNITS = {200: ("left",), 201: ("right",), 202: ("left", "right")}
-UNIT_AVOIDANCE = 103
+UNIT_CAMERA_LEFT = 200
+UNIT_CAMERA_RIGHT = 201
+UNIT_CAMERA_BOTH = 202
+CAMERA_UNITS = {UNIT_CAMERA_LEFT: ("left",), UNIT_CAMERA_RIGHT: ("right",), UNIT_CAMERA_BOTH: ("left", "right")}
+UNIT_AVOIDANCE = M.FAILURE_UNIT_SYSTEM_AVOIDANCE  # 103: the stack process
+STACK_KILL = M.FAILURE_TYPE_OFF  # on UNIT_AVOIDANCE: kill the stack
+STACK_HANG = M.FAILURE_TYPE_STUCK  # on UNIT_AVOIDANCE: hang it (SIGSTOP)
 FAILURE_TYPE_TO_KIND = {
-    1: "off",
-    2: "stuck",
-    3: "garbage",
-    4: "desync",
-    5: "delayed",
-    6: "delayed",
-    7: "intermittent",
+    M.FAILURE_TYPE_OFF: "off",
+    M.FAILURE_TYPE_STUCK: "stuck",
+    M.FAILURE_TYPE_GARBAGE: "garbage",
+    M.FAILURE_TYPE_WRONG: "desync",
+    M.FAILURE_TYPE_SLOW: "delayed",
+    M.FAILURE_TYPE_DELAYED: "delayed",
+    M.FAILURE_TYPE_INTERMITTENT: "intermittent",
 }
 _CAM_NAMES = {CAM_LEFT: "left", CAM_RIGHT: "right"}
 
@@ -96,7 +102,7 @@ class CameraFaultInjector:
         cams = CAMERA_UNITS.get(unit)
         if cams is None:
             return False
-        if failure_type == 0:  # FAILURE_TYPE_OK: clear every fault on these cameras
+        if failure_type == M.FAILURE_TYPE_OK:  # clear every fault on these cameras
             for f in self.faults:
                 if f.active(t_ns) and set(f.cameras) & set(cams):
                     f.end_ns = t_ns
