@@ -324,8 +324,8 @@ def test_parameter_protocol_as_px4_serves_it(make_ap: Factory) -> None:
         assert name in names, name
     h1 = ap.param_server.hash_value()
     c.received.clear()
-    assert c.set_param("_HASH_CHECK", 0.0, M.MAV_PARAM_TYPE_UINT32) is None and c.received == [] or all(
-        m.get_type() != "PARAM_VALUE" for m in c.received)
+    assert c.set_param("_HASH_CHECK", 0.0, M.MAV_PARAM_TYPE_UINT32) is None  # no PARAM_VALUE answers it
+    assert all(m.get_type() != "PARAM_VALUE" for m in c.received)
     c.texts.clear()
     assert c.set_param("NO_SUCH_PARAM", 1.0, M.MAV_PARAM_TYPE_REAL32) is None
     assert c.texts == ["[pm] unknown param: NO_SUCH_PARAM"]
