@@ -78,7 +78,7 @@ def test_no_client_times_out_with_url():
         server.wait_for_client(0.2)
 
 
-_MAGICS = (fs.MAGIC_FRAME, fs.MAGIC_ACK, fs.MAGIC_END)
+_MAGICS = tuple(getattr(fs, n) for n in dir(fs) if n.startswith("MAGIC_"))
 # random bytes, and random bytes behind a valid magic and version (else almost nothing is accepted)
 _headers = st.one_of(
     st.binary(min_size=fs.HEADER_SIZE, max_size=fs.HEADER_SIZE),

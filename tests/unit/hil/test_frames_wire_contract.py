@@ -54,14 +54,20 @@ def pair():
             client.close()
 
 
-def test_both_sides_define_the_same_constants() -> None:
+def _named(module: object, prefix: str) -> dict[str, object]:
+    return {n: getattr(module, n) for n in dir(module) if n.startswith(prefix)}
+
+
+@pytest.mark.parametrize("prefix", ["MAGIC_", "ENC_", "FLAG_", "ACK_", "VIEW_"])
+def test_both_sides_define_the_same_constants(prefix: str) -> None:
+    # every message kind, encoding, flag and status is defined on both sides, with one value
+    assert _named(fs, prefix) == _named(wire, prefix)
+
+
+def test_both_sides_define_the_same_header() -> None:
     assert wire.HEADER.format == fs.HEADER
     assert fs.HEADER_SIZE == wire.HEADER_SIZE == 40
     assert fs.VERSION == wire.VERSION
-    assert (fs.MAGIC_FRAME, fs.MAGIC_ACK, fs.MAGIC_END) == (wire.MAGIC_FRAME, wire.MAGIC_ACK, wire.MAGIC_END)
-    assert (fs.ENC_RGB8, fs.ENC_DEPTH32F) == (wire.ENC_RGB8, wire.ENC_DEPTH32F)
-    assert fs.FLAG_LAST == wire.FLAG_LAST
-    assert (fs.ACK_ANSWERED, fs.ACK_SKIPPED) == (wire.ACK_ANSWERED, wire.ACK_SKIPPED)
 
 
 @pytest.mark.parametrize("n_images", [1, 2, 4])
