@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import socket
 import threading
 from pathlib import Path
@@ -29,7 +30,7 @@ def test_default_config_loads_and_unknown_key_is_named(tmp_path: Path) -> None:
     assert cfg.mavlink.source_component == 196 and cfg.health.dropout_timeout_s == 0.5
     bad = tmp_path / "c.yaml"
     bad.write_text("avoid: {d_c_m: 2.0, v_maxx: 3}\n")
-    with pytest.raises(ConfigError, match=r"avoid\.v_maxx"):
+    with pytest.raises(ConfigError, match=re.escape(f"{bad}: avoid.v_maxx: unknown key")):
         load_config(bad)
 
 
@@ -43,7 +44,7 @@ def test_calibration_roundtrip_and_errors(tmp_path: Path) -> None:
     assert np.degrees(np.arccos((np.trace(r) - 1) / 2)) == pytest.approx(30.0, abs=1e-6)
     assert np.linalg.norm(t) == pytest.approx(0.12)
     p.write_text(p.read_text().replace("hfov_deg: 82.0", "hfov_deg: -1"))
-    with pytest.raises(CalibrationError, match="hfov_deg"):
+    with pytest.raises(CalibrationError, match=re.escape(f"{p}: cameras.left.hfov_deg: ")):
         load_calibration(p)
 
 

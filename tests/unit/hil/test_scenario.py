@@ -1,3 +1,5 @@
+import re
+
 import pytest
 
 from hil.errors import ScenarioError
@@ -38,19 +40,19 @@ def test_unknown_key_names_file_and_key(tmp_path):
 
 def test_wrong_type_names_nested_key(tmp_path):
     p = _write(tmp_path, "name: x\nworld: {preset: open}\nrig: {width: 161, height: 120}\n")
-    with pytest.raises(ScenarioError, match="rig"):
+    with pytest.raises(ScenarioError, match=re.escape(f"{p}: rig: ")):
         load_scenario(p)
 
 
 def test_world_errors_are_prefixed_with_world(tmp_path):
     p = _write(tmp_path, "name: x\nworld: {generator: {kind: forest, density_per_100m2: -1}}\n")
-    with pytest.raises(ScenarioError, match=r"world\.generator"):
+    with pytest.raises(ScenarioError, match=re.escape(f"{p}: world.generator.forest.density_per_100m2: ")):
         load_scenario(p)
 
 
 def test_unknown_preset_lists_known(tmp_path):
     p = _write(tmp_path, "name: x\nworld: {preset: jungle}\n")
-    with pytest.raises(ScenarioError, match="forest_25"):
+    with pytest.raises(ScenarioError, match=re.escape(f"{p}: world.preset: ") + ".*forest_25"):
         load_scenario(p)
 
 
@@ -67,5 +69,5 @@ def test_unknown_scenario_name_lists_known():
 
 
 def test_fault_timeline_validated():
-    with pytest.raises(ScenarioError, match="faults.0.kind"):
+    with pytest.raises(ScenarioError, match=re.escape("<dict>: faults.0.kind: ")):
         scenario_from_dict({"name": "x", "world": {"preset": "open"}, "faults": [{"at_s": 1, "kind": "melt"}]})

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -43,7 +44,7 @@ def test_shipped_profile_covers_the_issue() -> None:
 def test_profile_errors_name_the_key(tmp_path: Path) -> None:
     p = tmp_path / "bad.yaml"
     p.write_text(yaml.safe_dump({"name": "x", "checks": [{"name": "a", "scenario": "hover", "treshold": {}}]}))
-    with pytest.raises(AcceptanceProfileError, match=r"checks\.0\.treshold"):
+    with pytest.raises(AcceptanceProfileError, match=re.escape(f"{p}: checks.0.treshold: unknown key")):
         load_profile(p)
     p.write_text(yaml.safe_dump({"name": "x", "checks": [{"name": "a", "scenario": "no_such_scenario"}]}))
     with pytest.raises(AcceptanceProfileError, match="checks.a: unknown scenario 'no_such_scenario'"):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import pytest
@@ -55,16 +56,16 @@ def test_bytewise_int_encoding_round_trips() -> None:
 def test_config_rejects_unknown_keys_and_bad_values(tmp_path: Path) -> None:
     f = tmp_path / "ap.yaml"
     f.write_text("params: {COM_OF_LOSS_T: 2.0}\nbogus: 1\n")
-    with pytest.raises(AutopilotConfigError, match="bogus"):
+    with pytest.raises(AutopilotConfigError, match=re.escape(f"{f}: bogus: unknown key")):
         AutopilotConfig.from_yaml(f)
     f.write_text("params: {NOT_A_PARAM: 2.0}\n")
-    with pytest.raises(AutopilotConfigError, match="NOT_A_PARAM"):
+    with pytest.raises(AutopilotConfigError, match=re.escape(f"{f}: params: ") + ".*NOT_A_PARAM"):
         AutopilotConfig.from_yaml(f)
     f.write_text("signing_key_hex: abcd\n")
-    with pytest.raises(AutopilotConfigError, match="32 bytes"):
+    with pytest.raises(AutopilotConfigError, match=re.escape(f"{f}: signing_key_hex: ") + ".*32 bytes"):
         AutopilotConfig.from_yaml(f)
     f.write_text("links: [{name: a, local_port: 0, remote_port: 1}, {name: a, local_port: 0, remote_port: 2}]\n")
-    with pytest.raises(AutopilotConfigError, match="unique"):
+    with pytest.raises(AutopilotConfigError, match=re.escape(f"{f}: links: ") + ".*unique"):
         AutopilotConfig.from_yaml(f)
     ok = AutopilotConfig()
     assert [(lk.local_port, lk.remote_port) for lk in ok.links] == [(14580, 14540), (18570, 14550)]
