@@ -31,7 +31,8 @@ from avoidance.errors import (
 from avoidance.health import FrameHealthMonitor
 from avoidance.mavlink_client import PX4_MAIN_MODE_OFFBOARD, OffboardClient, mavlink
 from avoidance.mono import MonoDepthEstimator
-from avoidance.pipeline import AvoidancePipeline
+from avoidance.pipeline import AvoidancePipeline, Perception
+from avoidance.view import ViewMaker
 
 log = logging.getLogger("avoidance")
 
@@ -73,6 +74,7 @@ class StackApp:
         self.mono = mono
         self.goal = goal_ne_m
         self.pipeline = AvoidancePipeline(calib, cfg, mono)
+        self._view: ViewMaker | None = None  # made when a producer first asks for the view
         self.health = FrameHealthMonitor(cfg.health)
         self.phase = Phase.WAIT_AUTOPILOT
         self._t_phase_ns = 0
@@ -116,6 +118,15 @@ class StackApp:
             if y is not None:
                 return y
         return self.pipeline.heading.psi_prev or 0.0
+
+    def _publish_view(self, fs: FrameSet, per: Perception, altitude_m: float) -> None:
+        """Send the frame's refined depth and superpixel weights to the producer (before the ack)."""
+        publish = getattr(self.source, "publish_view", None)
+        if publish is None:
+            return
+        if self._view is None:
+            self._view = ViewMaker(self.pipeline.calib, self.cfg.avoid)
+        publish(fs, self._view.images(per, altitude_m))
 
     # ------------------------------------------------------------------ main loop
     def run(self) -> MissionResult:
@@ -239,6 +250,7 @@ class StackApp:
         position = pose.position_ned_m if pose is not None else (0.0, 0.0, -self.cfg.avoid.altitude_m)
         yaw_rad = yaw if yaw is not None else self._hold_yaw(ms)
         tele: dict[str, float] = {}
+        seen: Perception | None = None
         if critical:
             sp = Setpoint(0.0, 0.0, 0.0, yaw_rad, 0.0, 1.0, False)
             tele = {"p_coll": 1.0, "v_d": 0.0, "psi_t": yaw_rad}
@@ -253,6 +265,7 @@ class StackApp:
             vel = pose.velocity_ned_mps if pose is not None else None
             r = self.pipeline.step(rgb, depth or None, t_ns, position, yaw_rad, self.goal, vel, self.client.tilt_at(ms))
             sp = r.setpoint
+            seen = r.perception
             self._last_good_sp = sp
             f = self.pipeline.filter
             tele = {
@@ -277,6 +290,8 @@ class StackApp:
         self.client.setpoint(ms, sp.vn_mps, sp.ve_mps, sp.vd_mps, sp.yaw_rad)
         tele["lat_ms"] = (time.perf_counter() - wall0) * 1000.0
         self.client.telemetry(ms, tele)
+        if fs.want_view and seen is not None:
+            self._publish_view(fs, seen, -position[2])
         self._last_sp = sp
         if sp.at_goal and not critical:
             res = self.client.land()

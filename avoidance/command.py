@@ -120,16 +120,26 @@ def superpixel_set(
     return SuperpixelSet(depth, c, su[has] / c, sv[has] / c, int(labels.size))
 
 
-def image_command(sp: SuperpixelSet, cfg: AvoidConfig, hfov_rad: float, vfov_rad: float) -> ImageCommand:
-    """Eqs. (4)-(6) and get-steering-and-collision-prob for one image."""
+def mass_and_weight(sp: SuperpixelSet, cfg: AvoidConfig, hfov_rad: float) -> tuple[F64, F64]:
+    """Eq. (5)'s per-superpixel mass D = e^min(0, d_c − d)·N·S_n/(H·W) and eq. (4)'s
+    horizontal weight W_h = e^−(u/(c·hfov))²; their product is what each superpixel weighs
+    in the steering and in φ_h."""
     s_n = int(sp.depth_m.size)
-    if s_n == 0 or sp.image_pixels <= 0:
-        return ImageCommand(0.0, 0.0, 0.0, 0.0, 0.0, 0)
     d = np.where(np.isfinite(sp.depth_m), sp.depth_m, cfg.max_depth_m)
     area = sp.n_pixels * s_n / float(sp.image_pixels)
     big_d = np.exp(np.minimum(0.0, cfg.d_c_m - d)) * area
     c = cfg.weight_fov_scale
     w_h = np.exp(-((sp.u_rad / (c * hfov_rad)) ** 2))
+    return big_d, w_h
+
+
+def image_command(sp: SuperpixelSet, cfg: AvoidConfig, hfov_rad: float, vfov_rad: float) -> ImageCommand:
+    """Eqs. (4)-(6) and get-steering-and-collision-prob for one image."""
+    s_n = int(sp.depth_m.size)
+    if s_n == 0 or sp.image_pixels <= 0:
+        return ImageCommand(0.0, 0.0, 0.0, 0.0, 0.0, 0)
+    big_d, w_h = mass_and_weight(sp, cfg, hfov_rad)
+    c = cfg.weight_fov_scale
     w_v = np.exp(-((sp.v_rad / (c * vfov_rad)) ** 2))
     phi_h = float(np.sum(big_d * w_h))
     phi_v = float(np.sum(big_d * w_v))

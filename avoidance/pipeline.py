@@ -11,7 +11,7 @@ import logging
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -67,6 +67,7 @@ class Perception:
     commands: dict[int, ImageCommand]
     update: UpdateResult | None
     times: StageTimes
+    labels: dict[int, tuple[NDArray[np.int32], int]] = field(default_factory=dict)  # superpixels, when computed
 
 
 @dataclass(frozen=True)
@@ -172,7 +173,7 @@ class AvoidancePipeline:
         t5 = time.perf_counter()
         ms = 1000.0
         times = StageTimes((t1 - t0) * ms, (t2 - t1) * ms, (t3 - t2) * ms, (t4 - t3) * ms, (t5 - t4) * ms)
-        return Perception(refined, stereo, cmds, update, times)
+        return Perception(refined, stereo, cmds, update, times, labels)
 
     def step(
         self,
@@ -200,7 +201,7 @@ class AvoidancePipeline:
         times = StageTimes(
             per.times.mono_ms, per.times.stereo_ms, per.times.superpixels_ms, per.times.scaling_ms, per.times.command_ms + extra
         )
-        per = Perception(per.refined_m, per.stereo_m, per.commands, per.update, times)
+        per = Perception(per.refined_m, per.stereo_m, per.commands, per.update, times, per.labels)
         return StepResult(sp, delta_t, delta_v, p_frame, per)
 
     def _nearest_depth(self, per: Perception, cam: int) -> F32:

@@ -3,7 +3,10 @@
 The harness listens on TCP, the stack connects. Each message is a fixed 40-byte little-endian
 header followed by ``payload_len`` bytes of pixels. A *frame set* is every image of one capture
 (both cameras, optionally ground-truth depth); its last image carries flag bit 0. The stack
-answers each frame set with an ``HILA`` header (encoding 0 answered, 1 skipped).
+answers each frame set with an ``HILA`` header (encoding 0 answered, 1 skipped). When the
+harness asks for it (flag bit 1 on a frame's images), the stack sends its view of that frame
+before the ack: ``HILV`` headers, each with one H×W float32 image (refined depth or
+superpixel weights of one camera).
 """
 
 from __future__ import annotations
@@ -28,9 +31,13 @@ VERSION = 1
 MAGIC_FRAME = b"HILF"
 MAGIC_ACK = b"HILA"
 MAGIC_END = b"HILE"
+MAGIC_VIEW = b"HILV"
 ENC_RGB8 = 0
 ENC_DEPTH32F = 1
 FLAG_LAST = 1
+FLAG_WANT_VIEW = 2
+VIEW_DEPTH = 0
+VIEW_WEIGHTS = 1
 ACK_ANSWERED = 0
 ACK_SKIPPED = 1
 CAM_LEFT = 0
@@ -80,11 +87,22 @@ def unpack_header(buf: bytes) -> tuple[bytes, int, int, int, int, int, int, int,
     if len(buf) != HEADER_SIZE:
         raise FrameTransportError(f"header must be {HEADER_SIZE} bytes, got {len(buf)}")
     magic, version, cam, enc, flags, _res, seq, t_ns, w, h, n = _HEADER.unpack(buf)
-    if magic not in (MAGIC_FRAME, MAGIC_ACK, MAGIC_END):
+    if magic not in (MAGIC_FRAME, MAGIC_ACK, MAGIC_END, MAGIC_VIEW):
         raise FrameTransportError(f"bad magic {magic!r} in frame-transport header")
     if version != VERSION:
         raise FrameTransportError(f"frame-transport version {version} not supported (want {VERSION})")
     return magic, version, cam, enc, flags, seq, t_ns, w, h, n
+
+
+@dataclass(frozen=True)
+class View:
+    """One image of the stack's view of a frame (``HILV``): refined depth or superpixel weights."""
+
+    seq: int
+    capture_time_ns: int
+    camera_id: int
+    kind: int  # VIEW_DEPTH | VIEW_WEIGHTS
+    data: np.ndarray  # H×W float32
 
 
 def encode_image(img: Image) -> tuple[int, int, bytes]:
@@ -119,6 +137,8 @@ class FrameServer:
         self._conn: socket.socket | None = None
         self._rx = bytearray()
         self.bytes_sent = 0
+        #: called with each View the stack sends; while set, every frame asks for the view
+        self.on_view: Callable[[View], None] | None = None
 
     @property
     def url(self) -> str:
@@ -151,9 +171,10 @@ class FrameServer:
             parts.append(
                 pack_header(MAGIC_FRAME, camera_id=255, flags=FLAG_LAST, seq=seq, capture_time_ns=capture_time_ns)
             )
+        want = FLAG_WANT_VIEW if self.on_view is not None else 0
         for i, img in enumerate(images):
             w, h, payload = encode_image(img)
-            flags = FLAG_LAST if i == len(images) - 1 else 0
+            flags = (FLAG_LAST if i == len(images) - 1 else 0) | want
             parts.append(
                 pack_header(
                     MAGIC_FRAME,
@@ -177,18 +198,22 @@ class FrameServer:
         self.bytes_sent += len(data)
 
     def poll_ack(self) -> Ack | None:
-        """Non-blocking: the next ack if one has fully arrived."""
+        """Non-blocking: the next ack if one has fully arrived (view images before it go to ``on_view``)."""
         if self._conn is None:
             raise FrameTransportError("no stack connected")
         while True:
             if len(self._rx) >= HEADER_SIZE:
-                magic, _v, _cam, enc, _fl, seq, t_ns, _w, _h, n = unpack_header(bytes(self._rx[:HEADER_SIZE]))
-                if magic != MAGIC_ACK or n != 0:
+                magic, _v, cam, enc, _fl, seq, t_ns, w, h, n = unpack_header(bytes(self._rx[:HEADER_SIZE]))
+                if magic == MAGIC_VIEW:
+                    if self._take_view(cam, enc, seq, t_ns, w, h, n):
+                        continue
+                elif magic != MAGIC_ACK or n != 0:
                     raise FrameTransportError(f"expected an ack from the stack, got {magic!r} with {n} payload bytes")
-                del self._rx[:HEADER_SIZE]
-                if enc not in (ACK_ANSWERED, ACK_SKIPPED):
-                    raise FrameTransportError(f"ack for frame {seq} has unknown status {enc}")
-                return Ack(seq, t_ns, enc)
+                else:
+                    del self._rx[:HEADER_SIZE]
+                    if enc not in (ACK_ANSWERED, ACK_SKIPPED):
+                        raise FrameTransportError(f"ack for frame {seq} has unknown status {enc}")
+                    return Ack(seq, t_ns, enc)
             r, _, _ = select.select([self._conn], [], [], 0)
             if not r:
                 return None
@@ -201,6 +226,18 @@ class FrameServer:
                 self._drop()
                 raise FrameTransportError("the stack closed the frame connection")
             self._rx.extend(chunk)
+
+    def _take_view(self, cam: int, kind: int, seq: int, t_ns: int, w: int, h: int, n: int) -> bool:
+        """Consume one complete HILV message from the buffer; False while its payload is incomplete."""
+        if n != w * h * 4 or kind not in (VIEW_DEPTH, VIEW_WEIGHTS):
+            raise FrameTransportError(f"view of frame {seq}: kind {kind}, {w}x{h} with {n} payload bytes")
+        if len(self._rx) < HEADER_SIZE + n:
+            return False
+        arr = np.frombuffer(bytes(self._rx[HEADER_SIZE : HEADER_SIZE + n]), dtype="<f4").reshape(h, w)
+        del self._rx[: HEADER_SIZE + n]
+        if self.on_view is not None:
+            self.on_view(View(seq, t_ns, cam, kind, arr.astype(np.float32)))
+        return True
 
     def wait_ack(
         self,

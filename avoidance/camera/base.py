@@ -35,6 +35,7 @@ class FrameSet:
     rgb: dict[int, Image] = field(default_factory=dict)
     depth: dict[int, Image] = field(default_factory=dict)
     marker_time_ns: int | None = None  # capture time of an image-less set (all cameras dropped)
+    want_view: bool = False  # the producer asks for the stack's view of this set (avoidance.view)
 
     @property
     def capture_time_ns(self) -> int:
@@ -69,7 +70,7 @@ class CameraSource(Protocol):
 
 
 def open_source(spec: str, *, depth_required: bool = False) -> CameraSource:
-    """``tcp://HOST:PORT`` | ``opencv:A,B`` | ``bag:PATH`` | ``folder:PATH[?fps=N]``."""
+    """``tcp://HOST:PORT`` | ``opencv:A,B`` | ``bag:PATH[?left=TOPIC&right=TOPIC]`` | ``folder:PATH[?fps=N]``."""
     if spec.startswith("tcp://"):
         from avoidance.camera.tcp import TcpFrameSource
 

@@ -12,6 +12,8 @@ import select
 import socket
 import time
 
+import numpy as np
+
 from avoidance.camera import wire
 from avoidance.camera.base import FrameSet, Image
 from avoidance.errors import CameraError, StreamEndedError
@@ -75,6 +77,8 @@ class TcpFrameSource:
                     raise CameraError(f"frame stream: seq {hd.seq} began before set {fs.seq} was flagged last")
                 fs = FrameSet(seq=hd.seq)
                 self._pending = fs
+            if hd.flags & wire.FLAG_WANT_VIEW:
+                fs.want_view = True
             if hd.payload_len:
                 fs.add(Image(hd.camera_id, hd.seq, hd.capture_time_ns, hd.encoding, wire.decode_payload(hd, payload)))
             else:
@@ -90,6 +94,12 @@ class TcpFrameSource:
         if len(self._acked) > 4096:
             self._acked = {s for s in self._acked if s > fs.seq - 1024}
         self.sock.sendall(wire.encode_ack(fs.seq, fs.capture_time_ns, answered))
+
+    def publish_view(self, fs: FrameSet, images: list[tuple[int, int, np.ndarray]]) -> None:
+        """The stack's view of ``fs`` ((camera id, wire.VIEW_*, H×W float32) each), sent before its ack."""
+        parts = [wire.encode_view(cam, kind, fs.seq, fs.capture_time_ns, arr) for cam, kind, arr in images]
+        if parts:
+            self.sock.sendall(b"".join(parts))
 
     def close(self) -> None:
         with contextlib.suppress(OSError):

@@ -22,12 +22,17 @@ VERSION = 1
 MAGIC_FRAME = b"HILF"
 MAGIC_ACK = b"HILA"
 MAGIC_END = b"HILE"
+MAGIC_VIEW = b"HILV"  # stack -> harness: one image of the stack's view of a frame, before its ack
 FLAG_LAST = 0x1
+FLAG_WANT_VIEW = 0x2  # on a frame's images: the harness wants the stack's view of this frame
 ACK_ANSWERED = 0
 ACK_SKIPPED = 1
 ENC_RGB8 = 0
 ENC_DEPTH32F = 1
 _BYTES_PER_PIXEL = {ENC_RGB8: 3, ENC_DEPTH32F: 4}
+#: kinds of view image (in the header's encoding field); every payload is H×W float32 LE
+VIEW_DEPTH = 0  # refined depth, metres
+VIEW_WEIGHTS = 1  # weight of each pixel's superpixel in the command law (dimensionless)
 
 assert HEADER_SIZE == 40
 
@@ -61,7 +66,7 @@ def unpack_header(buf: bytes) -> Header:
         raise CameraError(f"frame header: got {len(buf)} bytes, expected {HEADER_SIZE}")
     magic, ver, cam, enc, flags, _res, seq, t, w, h, n = HEADER.unpack(buf)
     hd = Header(magic, ver, cam, enc, flags, seq, t, w, h, n)
-    if magic not in (MAGIC_FRAME, MAGIC_ACK, MAGIC_END):
+    if magic not in (MAGIC_FRAME, MAGIC_ACK, MAGIC_END, MAGIC_VIEW):
         raise CameraError(f"frame header: bad magic {magic!r}")
     if ver != VERSION:
         raise CameraError(f"frame header: version {ver}, this stack speaks {VERSION}")
@@ -100,6 +105,14 @@ def encode_ack(seq: int, capture_time_ns: int, answered: bool) -> bytes:
     return pack_header(
         Header(MAGIC_ACK, VERSION, 0, ACK_ANSWERED if answered else ACK_SKIPPED, 0, seq, capture_time_ns, 0, 0, 0)
     )
+
+
+def encode_view(camera_id: int, kind: int, seq: int, capture_time_ns: int, data: np.ndarray) -> bytes:
+    """Header + payload of one view image (H×W float32) of frame set ``seq``."""
+    arr = np.ascontiguousarray(data, dtype="<f4")
+    h, w = arr.shape
+    payload = arr.tobytes()
+    return pack_header(Header(MAGIC_VIEW, VERSION, camera_id, kind, 0, seq, capture_time_ns, w, h, len(payload))) + payload
 
 
 def encode_end() -> bytes:

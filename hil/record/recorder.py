@@ -259,6 +259,24 @@ class FlightRecorder:
             self._write(topic, t, tp.float_msg(value), tp.T_FLOAT)
             self._maybe_flush()
 
+    def add_stack_view(self, t_ns: int, camera_id: int, kind: int, image: Any) -> None:
+        """One image of the stack's view of the frame captured at ``t_ns``: camera 0/1,
+        kind 0 refined depth (m) or 1 superpixel weights, H×W float."""
+        t = tp.check_time_ns(t_ns, "add_stack_view t_ns")
+        cam = tp.CAMERA_NAMES.get(int(camera_id))
+        leaf = tp.VIEW_KINDS.get(int(kind))
+        if cam is None or leaf is None:
+            raise RecordError(f"stack view: camera {camera_id} (0 or 1), kind {kind} (0 depth, 1 weights)")
+        msg = tp.depth_image(t, f"camera_{cam}_optical", image, f"stack view {cam} {leaf}")
+        with self._lock:
+            self._check_open()
+            self._write(tp.VIEW_TOPICS[(cam, leaf)], t, msg, tp.T_IMAGE)
+            self._maybe_flush()
+
+    def add_view(self, view: Any) -> None:
+        """:meth:`add_stack_view` of a ``hil.frames_server.View`` (the frame server's ``on_view``)."""
+        self.add_stack_view(int(view.capture_time_ns), view.camera_id, view.kind, view.data)
+
     def add_event(self, t_ns: int, kind: str, text: str) -> None:
         """A discrete event: mode change, failsafe, injected fault, stack exit, ..."""
         t = tp.check_time_ns(t_ns, "add_event t_ns")

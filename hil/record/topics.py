@@ -33,6 +33,11 @@ Choices (documented here, pinned by tests/unit/hil/record):
 - ``/stack/values/<name>`` (std_msgs/Float64): each NAMED_VALUE_FLOAT of the stack on its own
   topic, so Foxglove/PlotJuggler plot it directly; Float64 has no header, so the *bag time* is
   the value's time (the frame's capture time).
+- ``/stack/view/{left,right}/depth`` (sensor_msgs/Image ``32FC1``, metres) and
+  ``/stack/view/{left,right}/weights`` (``32FC1``, dimensionless): the stack's view of a frame
+  (its refined depth and each pixel's superpixel weight D·W_h, downsampled; see
+  ``avoidance/view.py``), header stamp = the frame's capture time, frame ids
+  ``camera_{left,right}_optical``. Written when the flight records images.
 - ``/events``, ``/collisions``, ``/flight/summary`` (std_msgs/String, JSON).
 
 Every message's bag (log) time is its own sim time in ns (not the time it was recorded): a
@@ -83,6 +88,9 @@ TOPIC_EVENTS = "/events"
 TOPIC_COLLISIONS = "/collisions"
 TOPIC_SUMMARY = "/flight/summary"
 TOPIC_TF_STATIC = "/tf_static"
+TOPIC_VIEW_PREFIX = "/stack/view/"
+#: the stack's view images: kind on the wire (0 depth, 1 weights) -> topic leaf
+VIEW_KINDS = {0: "depth", 1: "weights"}
 
 FRAME_MAP = "map"
 FRAME_ODOM = "odom"
@@ -99,6 +107,8 @@ IMAGE_TOPICS = {
     ("right", "depth"): "/camera/right/depth",
 }
 TOPIC_TO_SLOT = {v: k for k, v in IMAGE_TOPICS.items()}
+VIEW_TOPICS = {(cam, kind): f"{TOPIC_VIEW_PREFIX}{cam}/{kind}" for cam in ("left", "right")
+               for kind in ("depth", "weights")}
 
 _NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 

@@ -199,6 +199,8 @@ class Flight:
             self._recorder = FlightRecorder(
                 self.out, images=images, depth=images and self._record_depth, estimate_origin_enu=self.start_enu
             )
+            if images:  # the stack's refined depth and weights of every frame, beside the cameras
+                self.server.on_view = self._recorder.add_view
 
     @property
     def _record_depth(self) -> bool:
