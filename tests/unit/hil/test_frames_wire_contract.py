@@ -153,3 +153,24 @@ def test_end_to_end_through_the_stack_reader() -> None:
                 src.read(5.0)
         finally:
             src.close()
+
+
+def test_stack_views_read_back_by_the_harness(pair) -> None:
+    server, client = pair
+    got: list[fs.View] = []
+    server.on_view = got.append
+    rng = np.random.default_rng(5)
+    views = [(cam, kind, rng.normal(size=(3, 4)).astype(np.float32))
+             for cam in (fs.CAM_LEFT, fs.CAM_RIGHT) for kind in (fs.VIEW_DEPTH, fs.VIEW_WEIGHTS)]
+    views[0][2].flat[:3] = [np.nan, np.inf, -0.0]
+    # the harness asks for the view on every image of a set while on_view is set
+    server.send_frame_set(4, 40, _images(6)[:2])
+    sent = _read_exact(client, server.bytes_sent)
+    hd = wire.unpack_header(sent[: wire.HEADER_SIZE])
+    assert hd.flags & wire.FLAG_WANT_VIEW and not hd.last
+    client.sendall(b"".join(wire.encode_view(cam, kind, 4, 40, data) for cam, kind, data in views)
+                   + wire.encode_ack(4, 40, answered=True))
+    assert server.wait_ack(5.0) == fs.Ack(4, 40, fs.ACK_ANSWERED)
+    assert [(v.seq, v.capture_time_ns, v.camera_id, v.kind) for v in got] == [(4, 40, c, k) for c, k, _ in views]
+    assert all(v.data.dtype == np.float32 and v.data.tobytes() == d.tobytes()
+               for v, (_c, _k, d) in zip(got, views, strict=True))
