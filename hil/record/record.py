@@ -329,6 +329,8 @@ def _iter_bag(
             try:
                 with AnyReader([bag_dir], default_typestore=tp.TYPESTORE) as reader:
                     conns = [c for c in reader.connections if want(c.topic)]
+                    if not conns:  # rosbags reads every connection when given none
+                        return
                     for conn, t, raw in reader.messages(connections=conns):
                         yield conn.topic, t, reader.deserialize(raw, conn.msgtype)
             except ReaderError as err:
@@ -496,6 +498,16 @@ def iter_camera_frames(bag_path: Path | str, *, sync_tolerance_ns: int = 0) -> I
         pending.setdefault(cap, {})[slot_name(cam, kind)] = tp.decode_image(msg)
         yield from emit(t - sync_tolerance_ns)
     yield from emit(2**63 - 1)
+
+
+def iter_bag_messages(path: Path | str, topics: set[str]) -> Iterator[tuple[str, int, Any]]:
+    """(topic, bag time, decoded message) of ``topics`` in time order, from a report folder,
+    bag or .mcap; a torn bag (killed flight) is salvaged in memory."""
+    loc = _locate(path)
+    if loc.bag_dir is None and loc.mcap is None:
+        raise RecordError(f"no bag at {path}")
+    msgs, _ = _iter_bag(loc, topics)
+    return msgs
 
 
 def recorded_commands(bag_path: Path | str) -> CommandTrack:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -129,12 +130,66 @@ def _draw_obstacles(ax: Axes, world: Any, t_end_ns: int, altitude_m: float | Non
     return moving, off_level
 
 
-def plot_trajectory(record: FlightRecord, world: Any, path: Path) -> Path:
-    """Top-down trajectory (ENU metres): truth, estimate, obstacles, start/goal, collisions."""
+def trajectory_limits(
+    world: Any, points: Sequence[np.ndarray], margin_m: float = 1.0
+) -> tuple[float, float, float, float] | None:
+    """(xmin, xmax, ymin, ymax): the world rectangle grown to hold every point (the whole path,
+    also where it left the field), plus ``margin_m``; None with neither."""
     b = world_bounds(world)
-    aspect = 1.0 if b is None else (b[3] - b[2]) / max(b[1] - b[0], 1e-6)
-    fig = Figure(figsize=(7.5, min(max(7.5 * aspect + 0.6, 4.0), 10.0)), layout="constrained")
-    ax = fig.add_subplot()
+    xs = [float(v) for p in points if len(p) for v in np.asarray(p, dtype=float)[:, 0] if math.isfinite(v)]
+    ys = [float(v) for p in points if len(p) for v in np.asarray(p, dtype=float)[:, 1] if math.isfinite(v)]
+    if b is None and not xs:
+        return None
+    lo_x = min([*xs, *([b[0]] if b else [])]) - margin_m
+    hi_x = max([*xs, *([b[1]] if b else [])]) + margin_m
+    lo_y = min([*ys, *([b[2]] if b else [])]) - margin_m
+    hi_y = max([*ys, *([b[3]] if b else [])]) + margin_m
+    return lo_x, hi_x, lo_y, hi_y
+
+
+#: Where the trajectory's axes sit in its figure (fractions), so the HTML page can put a marker
+#: on the PNG at a vehicle position.
+TRAJECTORY_AXES = (0.09, 0.08, 0.62, 0.86)  # left, bottom, width, height
+
+
+@dataclass(frozen=True)
+class MapLimits:
+    """The drawn limits of the trajectory's axes (ENU m), after equal scaling."""
+
+    xmin: float
+    xmax: float
+    ymin: float
+    ymax: float
+
+
+def trajectory_map(record: FlightRecord, world: Any, path: Path) -> MapLimits:
+    """Top-down trajectory (ENU metres): truth, estimate, obstacles, start/goal, collisions;
+    returns the axes' final limits.
+
+    The map always holds the whole path (see :func:`trajectory_limits`); the legend sits
+    outside it, on the right. The axes are placed at :data:`TRAJECTORY_AXES` with equal
+    scale on x and y (the limits are widened on one axis to keep it)."""
+    origin0 = record.est_origin_enu
+    if origin0 is None:
+        origin0 = world_start_goal(world, record.summary)[0]
+    pts: list[np.ndarray] = [record.truth_position_enu[:, :2]] if len(record.truth_position_enu) else []
+    if len(record.est_position_ned):
+        pts.append(record.est_position_enu(origin0 if origin0 is not None else np.zeros(3))[:, :2])
+    sg = [v for v in world_start_goal(world, record.summary) if v is not None]
+    if sg:
+        pts.append(np.array([v[:2] for v in sg]))
+    if record.collisions:
+        pts.append(np.array([c.position_enu[:2] for c in record.collisions]))
+    lim = trajectory_limits(world, pts)
+    width_in = 11.0
+    ax_w, ax_h = TRAJECTORY_AXES[2], TRAJECTORY_AXES[3]
+    if lim is not None:
+        aspect = (lim[3] - lim[2]) / max(lim[1] - lim[0], 1e-6)
+        height_in = min(max(width_in * ax_w * aspect / ax_h, 4.0), 10.0)
+    else:
+        height_in = 7.0
+    fig = Figure(figsize=(width_in, height_in))
+    ax = fig.add_axes(TRAJECTORY_AXES)
     summary = record.summary
     p = record.truth_position_enu
     altitude = getattr(world, "flight_altitude_m", None) if world is not None else None
@@ -173,10 +228,11 @@ def plot_trajectory(record: FlightRecord, world: Any, path: Path) -> Path:
         ax.plot(c[:, 0], c[:, 1], "X", ms=12, color=C_COLL, mec="black", zorder=7)
         handles.append(Line2D([], [], marker="X", ls="", ms=11, color=C_COLL, mec="black",
                               label=f"collision ({len(record.collisions)})"))
-    if b is not None:
-        ax.set_xlim(b[0], b[1])
-        ax.set_ylim(b[2], b[3])
-    ax.set_aspect("equal", adjustable="datalim" if b is None else "box")
+    if lim is not None:
+        ax.set_xlim(lim[0], lim[1])
+        ax.set_ylim(lim[2], lim[3])
+    # equal scale: the box is fixed, so matplotlib widens one axis' limits (never clips)
+    ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("east x [m]")
     ax.set_ylabel("north y [m]")
     title = "Top-down trajectory"
@@ -184,8 +240,18 @@ def plot_trajectory(record: FlightRecord, world: Any, path: Path) -> Path:
         title += f" — {summary['scenario']}" + (f" (seed {summary['seed']})" if "seed" in summary else "")
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
-    ax.legend(handles=handles, loc="best", fontsize=8, framealpha=0.9)
-    return _save(fig, path)
+    fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(TRAJECTORY_AXES[0] + ax_w + 0.02,
+               TRAJECTORY_AXES[1] + ax_h), fontsize=8, framealpha=0.9, borderaxespad=0.0)
+    _save(fig, path)
+    x0, x1 = ax.get_xlim()
+    y0, y1 = ax.get_ylim()
+    return MapLimits(float(x0), float(x1), float(y0), float(y1))
+
+
+def plot_trajectory(record: FlightRecord, world: Any, path: Path) -> Path:
+    """Top-down trajectory (ENU metres): truth, estimate, obstacles, start/goal, collisions."""
+    trajectory_map(record, world, path)
+    return path
 
 
 def _seconds(t_ns: np.ndarray) -> np.ndarray:
