@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import select
 import shlex
 import shutil
 import socket
@@ -32,7 +31,7 @@ from hil.errors import FrameTransportError, HilError, LockstepTimeout
 from hil.faults import UNIT_AVOIDANCE, CameraFaultInjector
 from hil.frames_server import CAM_LEFT, CAM_RIGHT, ENC_DEPTH32F, ENC_RGB8, FrameServer, Image
 from hil.process import ManagedProcess
-from hil.runner.stack_link import named_value, stack_argv
+from hil.runner.stack_link import named_value, stack_argv, wait_for_setpoint
 from hil.scenario import Scenario
 from vehicle import frames
 
@@ -448,16 +447,11 @@ class Flight:
         self._count_ack(ack.answered)
         self._service_stack()
         if ack.answered:
-            ms = capture_ns // 1_000_000
-            deadline = time.monotonic() + 0.5
-            wake = self._wake_socks()
-            while ms not in self._setpoint_ms_seen and time.monotonic() < deadline:
-                if wake:
-                    select.select(wake, [], [], 0.01)
-                else:
-                    time.sleep(0.0002)
-                self._service_stack()
-            if ms not in self._setpoint_ms_seen:
+            arrived = wait_for_setpoint(
+                capture_ns // 1_000_000, lambda ms: ms in self._setpoint_ms_seen, self._service_stack,
+                wake=self._wake_socks(),
+            )
+            if not arrived:
                 self._event(self.sim.time_ns, "protocol", f"frame {seq} acked as answered but no setpoint arrived")
         self._setpoint_ms_seen = {x for x in self._setpoint_ms_seen if x > capture_ns // 1_000_000}
         return True
