@@ -158,10 +158,12 @@ def write_scrub_frames(caps: Sequence[Capture], folder: Path) -> list[str]:
 
 
 def _nearest(series: Any, t_ns: int) -> float | None:
+    """The stack's value for the frame captured at ``t_ns`` (values carry their frame's capture
+    time, to the millisecond); None when the stack sent none for that frame."""
     if series is None or not len(series.t_ns):
         return None
     i = int(np.argmin(np.abs(series.t_ns - t_ns)))
-    if abs(int(series.t_ns[i]) - t_ns) > 150_000_000:
+    if abs(int(series.t_ns[i]) - t_ns) >= 1_000_000:
         return None
     v = float(series.value[i])
     return v if math.isfinite(v) else None

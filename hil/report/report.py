@@ -117,6 +117,19 @@ _SCRUB_JS = """
 """
 
 
+# The page says on <body data-images> how many of its images decoded (a check for browsers and tests).
+_IMAGES_JS = """
+window.addEventListener("load", function () {
+  var ok = 0, bad = 0;
+  for (var i = 0; i < document.images.length; i++) {
+    var im = document.images[i];
+    if (im.complete && im.naturalWidth > 0) { ok++; } else { bad++; }
+  }
+  document.body.setAttribute("data-images", ok + " shown, " + bad + " broken");
+});
+"""
+
+
 def _seen_html(seen: Any, limits: Any, trajectory_name: str) -> str:
     """The strips and the time scrubber (plain JavaScript, no network)."""
     e = html.escape
@@ -200,6 +213,7 @@ def _html(record: FlightRecord, summary: dict[str, Any], paths: ReportPaths, see
 <table>{details}</table>
 <p class="small">Record: bag/ (rosbag2, MCAP; open in Foxglove or <code>ros2 bag info</code>),
 flight.jsonl (every non-image sample), summary.json (this table for machines).</p>
+<script>{_IMAGES_JS}</script>
 </body></html>
 """
 

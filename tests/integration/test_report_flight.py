@@ -1,6 +1,7 @@
-"""A real flight's report and bag: the stack's view is in the bag as standard topics (and every
-topic the shipped Foxglove layout names is there), the strips and the scrubber are built from
-it, and the page opens in headless Chromium with no console errors and no network."""
+"""A real flight that collides (moving_obstacle seed 1: a walker hits the vehicle at 5.6 s):
+the stack's view is in the bag as standard topics (and every topic the shipped Foxglove layout
+names is there), the collision strip and the scrubber are built from it, the trajectory holds
+the whole path, and the page opens in headless Chromium with no console errors and no network."""
 
 from __future__ import annotations
 
@@ -36,9 +37,10 @@ def flight(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped
     from hil.scenario import load_scenario
 
     out = tmp_path_factory.mktemp("flight") / "moving"
-    res = fly(load_scenario("moving_obstacle"), FlightOptions(out_dir=out, mono="oracle", duration_s=12.0,
+    res = fly(load_scenario("moving_obstacle"), FlightOptions(out_dir=out, seed=1, mono="oracle", duration_s=12.0,
                                                                record_images=True))
     assert res.summary["error"] is None and res.record is not None
+    assert res.summary["collision"], "moving_obstacle seed 1 no longer collides: choose a seed that does"
     write_report(res.record, res.world, out)
     return res
 
@@ -56,7 +58,8 @@ def test_the_stacks_view_is_in_the_bag_as_images(flight) -> None:  # type: ignor
         for kind in ("depth", "weights"):
             typ, n = topics[f"/stack/view/{cam}/{kind}"]
             assert typ == "sensor_msgs/msg/Image"
-            assert 0.5 * answered < n <= answered  # every frame of the cruise, none of the climb
+            # every frame it flew on; the warm-up's answers (1 s, 10 frames) carry no view
+            assert answered - 12 <= n <= answered
     missing = _layout_topics() - set(topics)
     assert not missing, f"the Foxglove layout names topics the bag does not have: {sorted(missing)}"
 
@@ -64,12 +67,22 @@ def test_the_stacks_view_is_in_the_bag_as_images(flight) -> None:  # type: ignor
 def test_report_has_strips_and_scrubber_from_the_bag(flight) -> None:  # type: ignore[no-untyped-def]
     out = flight.out_dir
     html = (out / "index.html").read_text()
-    assert 'id="strip-least_clearance"' in html
-    assert (out / "strip_least_clearance.png").stat().st_size > 50_000
+    assert 'id="strip-collision_1"' in html
+    assert (out / "strip_collision_1.png").stat().st_size > 50_000
     n_tiles = len(list((out / "frames").glob("*.jpg")))
     assert n_tiles == len(flight.record.frames)
 
 
+def test_trajectory_axes_hold_the_whole_path(flight) -> None:  # type: ignore[no-untyped-def]
+    html = (flight.out_dir / "index.html").read_text()
+    data = json.loads(re.search(r'<script id="frames-data" type="application/json">(.*?)</script>', html, re.S)[1])
+    p = flight.record.truth_position_enu
+    m = data["map"]
+    assert m["xmin"] <= p[:, 0].min() and p[:, 0].max() <= m["xmax"]
+    assert m["ymin"] <= p[:, 1].min() and p[:, 1].max() <= m["ymax"]
+
+
 @needs_chromium
 def test_flight_report_opens_in_headless_chromium(flight, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    check_page_in_chromium(flight.out_dir / "index.html", tmp_path)
+    dom = check_page_in_chromium(flight.out_dir / "index.html", tmp_path)
+    assert 'src="strip_collision_1.png"' in dom and 'src="trajectory.png"' in dom

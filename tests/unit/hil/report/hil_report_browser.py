@@ -50,6 +50,8 @@ def check_page_in_chromium(page: Path, tmp_path: Path) -> str:
     assert console_messages(err) == []
     assert _remote_hosts(tmp_path / "net1.json") - _remote_hosts(tmp_path / "net0.json") == set()
     assert 'data-scrubber="ready"' in dom
+    shown = re.search(r'data-images="(\d+) shown, (\d+) broken"', dom)
+    assert shown is not None and int(shown[2]) == 0 and int(shown[1]) >= 5, shown
     assert re.search(r'id="scrub-info">t = [0-9.]+ s', dom)
     for src in re.findall(r'<img[^>]+src="([^"]+)"', dom):
         assert not re.match(r"[a-z]+://", src), src  # every image is a local file

@@ -135,3 +135,12 @@ def test_the_detector_catches_console_errors_and_remote_requests(tmp_path: Path)
 def test_report_opens_in_headless_chromium_without_errors_or_network(report, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     out, _, _ = report
     check_page_in_chromium(out / "index.html", tmp_path)
+
+
+@needs_chromium
+def test_a_missing_image_is_reported_broken_by_the_page(report, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    out, _, _ = report
+    page = out / "index_missing.html"
+    page.write_text((out / "index.html").read_text().replace('src="strip_collision_1.png"', 'src="gone.png"'))
+    dom, _ = _chromium(page, tmp_path / "p", tmp_path / "n.json")
+    assert re.search(r'data-images="\d+ shown, 1 broken"', dom)
