@@ -7,11 +7,15 @@ autopilot*: a small PX4-like peer that accepts arming, take-off, OFFBOARD and la
 them and reports them in its HEARTBEAT. Nothing is simulated: the vehicle's motion is the
 recorded one whatever the stack commands (open loop).
 
-- A harness flight's bag: the playback autopilot streams the recorded state estimate
-  (LOCAL_POSITION_NED, ATTITUDE at the recorded times, never newer than the frame being
-  processed), the frames keep their sequence numbers and capture times, and the stack's
-  setpoints are compared with the recorded ones, frame by frame (bit-exact for the same
-  stack, config and seed).
+- A harness flight's bag: the playback autopilot sends the stack what the flight's autopilot
+  sent it, packet for packet from ``flight.tlog`` (every packet generated up to the frame's
+  capture time goes out before the frame, as the lockstep runner releases them; its
+  COMMAND_ACKs are made afresh). Without a tlog it streams the recorded state estimate instead
+  (LOCAL_POSITION_NED, yaw-only ATTITUDE at the recorded 50 Hz: close, not exact). The frames
+  keep their sequence numbers and capture times, the stack gets the flight's mission flags
+  (``--altitude``, ``--config``, ``--baseline`` from the recorded command line), and its
+  setpoints are compared with the recorded ones, frame by frame: bit-exact for the same stack,
+  config and seed.
 - Any other bag (a real drone's: topics named by the user, JPEG/PNG or raw images,
   sqlite3 or MCAP, see :mod:`hil.record.cameras`): no estimate was recorded, so the playback
   autopilot *hovers*: it reports HOME_POSITION at 0 m AMSL, the vehicle on the ground at the
@@ -86,6 +90,9 @@ class PlaybackAutopilot:
     vel_ned: Any
     yaw_ned: Any
     hover: bool = False
+    #: the autopilot's own packets to the stack as the flight's tlog has them (sim ns, bytes):
+    #: when given, they are sent instead of telemetry made from the record (the exact stream)
+    tlog: list[tuple[int, bytes]] | None = None
     commands: list[tuple[int, Any]] = field(default_factory=list)
     values: dict[str, list[tuple[int, float]]] = field(default_factory=dict)
 
@@ -111,7 +118,12 @@ class PlaybackAutopilot:
 
     def stream_until(self, t_ns: int) -> None:
         """Telemetry of every recorded sample up to ``t_ns`` (hover: one sample at ``t_ns``),
-        and a 1 Hz heartbeat."""
+        and a 1 Hz heartbeat; with a tlog, its packets generated before ``t_ns``."""
+        if self.tlog is not None:
+            while self._idx < len(self.tlog) and self.tlog[self._idx][0] <= t_ns:
+                self._sendto(self.tlog[self._idx][1])
+                self._idx += 1
+            return
         if self._last_hb_ns is None or t_ns - self._last_hb_ns >= 1_000_000_000:
             self._heartbeat()
             self._last_hb_ns = t_ns
@@ -174,7 +186,8 @@ class PlaybackAutopilot:
             else:
                 result = mavlink.MAV_RESULT_UNSUPPORTED
             self.mav.command_ack_send(m.command, result)
-            self._heartbeat()
+            if self.tlog is None:  # with a tlog, the flight's own heartbeats report the modes
+                self._heartbeat()
         elif mtype == "SET_POSITION_TARGET_LOCAL_NED":
             self.commands.append((int(m.time_boot_ms), m))
             self._setpoint_ms.add(int(m.time_boot_ms))
@@ -266,6 +279,37 @@ def _command_track(cmds: list[tuple[int, Any]]) -> Any:
         type_mask=np.array([m.type_mask for _ms, m in cmds], dtype=np.int64),
         frame=np.array([m.coordinate_frame for _ms, m in cmds], dtype=np.int64),
     )
+
+
+#: MAVLink ids of packets the playback makes itself rather than replaying them from a tlog
+_COMMAND_ACK = 77
+_AUTOPILOT_COMPONENT = 1
+
+
+def autopilot_packets(tlog: Path) -> list[tuple[int, bytes]]:
+    """The packets the autopilot (component 1) sent, from a flight's tlog, stamped in sim ns;
+    its COMMAND_ACKs are left out (the playback answers the replayed stack's commands)."""
+    from hil.autopilot.tlog import read_tlog
+
+    out = []
+    for t_us, pkt in read_tlog(tlog):
+        if pkt[0] == 0xFD:
+            comp, msgid = pkt[6], int.from_bytes(pkt[7:10], "little")
+        else:
+            comp, msgid = pkt[4], pkt[5]
+        if comp == _AUTOPILOT_COMPONENT and msgid != _COMMAND_ACK:
+            out.append((t_us * 1000, bytes(pkt)))
+    return out
+
+
+def _recorded_flags(summary: dict[str, Any]) -> dict[str, str]:
+    """The mission flags the flight gave the stack (--altitude, --config, --baseline), from
+    the command line its summary recorded."""
+    try:
+        argv = shlex.split(str(summary.get("stack_command") or ""))
+    except ValueError:
+        return {}
+    return {a: argv[i + 1] for i, a in enumerate(argv[:-1]) if a in ("--altitude", "--config", "--baseline")}
 
 
 def _last_phase(log_path: Path) -> str | None:
@@ -380,16 +424,23 @@ def run_replay(
     if not src.harness_bag:
         goal_ned = np.array([1e4, 0.0, 0.0])  # no mission in a camera bag: a goal far ahead keeps the stack flying
     stack_port = free_udp_port()
-    if len(rec.t_ns):
+    tlog = src.bag_dir.parent / "flight.tlog"
+    if src.harness_bag and tlog.exists():
+        peer = PlaybackAutopilot(stack_port, rec.t_ns, rec.est_position_ned, rec.est_velocity_ned, rec.est_yaw_ned_rad,
+                                 tlog=autopilot_packets(tlog))
+    elif len(rec.t_ns):
         peer = PlaybackAutopilot(stack_port, rec.t_ns, rec.est_position_ned, rec.est_velocity_ned, rec.est_yaw_ned_rad)
     else:
         z = np.zeros((0, 3))
         peer = PlaybackAutopilot(stack_port, np.zeros(0, dtype=np.int64), z, z, np.zeros(0), hover=True)
     server = FrameServer()
+    flown = _recorded_flags(summary)
     argv = stack_argv(
         shlex.split(stack_command) if stack_command else default_stack_command(),
         mavlink_port=stack_port, camera_url=server.url, calibration=str(src.calibration),
         goal_ned=[float(x) for x in goal_ned], mono=eff_mono, seed=int(summary.get("seed", 0)),
+        altitude_m=float(flown["--altitude"]) if "--altitude" in flown else None,
+        config=flown.get("--config"), baseline=flown.get("--baseline"),
     )
     stack = ManagedProcess(argv, out_dir / "stack.log", name="stack")
     answered = 0
@@ -424,21 +475,23 @@ def run_replay(
     if landed_early:
         error = None  # the stack finished its mission (landed) before the bag ended
     cmp = compare_commands(rec.commands, _command_track(peer.commands))
-    # Before its first answer the stack is arming and climbing: it answers nothing there by design.
-    flying = len(frames) - first_answered if first_answered is not None else len(frames)
-    share = answered / flying
+    has_recorded = len(rec.commands) > 0
+    if has_recorded:  # the flight answered these frames; the rest (climb, landing) it skipped by design
+        expected, got, basis = cmp.matched + cmp.missing, cmp.matched, "the frame sets the flight answered"
+    else:  # before its first answer the stack arms and climbs: it answers nothing there by design
+        expected = len(frames) - (first_answered if first_answered is not None else 0)
+        got, basis = answered, "the frame sets from its first answer on"
+    share = got / expected if expected else 0.0
     reasons: list[str] = []
     if error is not None:
         reasons.append(error)
     if share < min_answered and not landed_early:
         phase = _last_phase(out_dir / "stack.log")
         reasons.append(
-            f"the stack answered {answered} of the {flying} frame sets from its first answer on "
-            f"({100 * share:.0f} %; {len(frames)} in the bag), fewer than the {100 * min_answered:.0f} % "
-            f"required (its last phase: {phase or 'unknown'}; exit code "
-            f"{stack.returncode}; see {out_dir / 'stack.log'})"
+            f"the stack answered {got} of {basis} ({expected}; {100 * share:.0f} %; {len(frames)} in the bag), "
+            f"fewer than the {100 * min_answered:.0f} % required (its last phase: {phase or 'unknown'}; "
+            f"exit code {stack.returncode}; see {out_dir / 'stack.log'})"
         )
-    has_recorded = len(rec.commands) > 0
     if has_recorded and not cmp.within(velocity_tol_mps=VELOCITY_TOL_MPS, yaw_tol_rad=math.radians(YAW_TOL_DEG)):
         reasons.append(f"setpoints differ from the recorded ones: {cmp.describe()}")
     ok = not reasons
@@ -453,6 +506,7 @@ def run_replay(
         "answered": answered,
         "first_answered_frame": first_answered,
         "answered_share": share,
+        "answered_share_of": basis,
         "answered_share_of_bag": answered / len(frames),
         "min_answered": min_answered,
         "answered_without_setpoint": no_setpoint,
@@ -477,7 +531,7 @@ def run_replay(
     if not quiet:
         print(f"replayed {len(frames)} frame sets from {src.bag_dir} ({eff_mono} depth); "
               f"the stack answered {answered} ({100 * answered / len(frames):.0f} % of the bag, "
-              f"{100 * share:.0f} % from its first answer on)")
+              f"{100 * share:.0f} % of {basis})")
         print(cmp.describe() if has_recorded else f"no recorded setpoints; the stack's {len(peer.commands)} "
               f"commands: {out_dir / 'commands.png'}")
         for r in reasons:

@@ -76,7 +76,8 @@ def test_a_replay_the_stack_never_answered_fails_and_says_why(tmp_path, capsys):
     out = json.loads((tmp_path / "out" / "replay.json").read_text())
     printed = capsys.readouterr().out
     assert code == 1 and out["passed"] is False and out["answered"] == 0
-    assert "answered 0 of the 12 frame sets" in printed and "fewer than the 90 % required" in printed
+    assert "answered 0 of the frame sets from its first answer on (12; 0 %" in printed
+    assert "fewer than the 90 % required" in printed
     assert "FAIL" in printed
 
 
@@ -94,3 +95,14 @@ def test_missing_calibration_exit_2_naming_what_is_missing(tmp_path, capsys):
                  "/stereo/right/image_raw", "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
     assert code == 2 and "no /tf_static" in err and "--calibration" in err
+
+
+def test_a_forest_flight_replays_bit_exact(hil_fly, tmp_path):
+    """Obstacles make the command depend on everything the stack reads (pose, tilt, modes):
+    the tlog's packets give it exactly what it had in flight."""
+    res = hil_fly("forest_25x25", seed=3, mono="oracle", record_images=True, overrides={"duration_s": 12.0})
+    code = run_replay(res.out_dir, out=tmp_path / "replay", quiet=True)
+    out = json.loads((tmp_path / "replay" / "replay.json").read_text())
+    assert code == 0, out["reasons"]
+    assert out["matched"] == res.summary["setpoints"] > 40 and out["missing"] == 0
+    assert out["max_velocity_diff_mps"] == 0.0 and out["max_yaw_diff_deg"] == 0.0
