@@ -46,9 +46,10 @@ import numpy as np
 import yaml
 from pymavlink.dialects.v20 import common as mavlink
 
-from hil.errors import FrameTransportError, HilError, LockstepTimeout
+from hil.errors import FrameTransportError, LockstepTimeout
 from hil.frames_server import ENC_DEPTH32F, ENC_RGB8, FrameServer, Image
 from hil.process import ManagedProcess
+from hil.record import RecordError
 from hil.record.cameras import CameraTopics
 from hil.runner.flight import default_stack_command, free_udp_port
 from hil.runner.stack_link import named_value, stack_argv, wait_for_setpoint
@@ -222,7 +223,7 @@ def _is_harness_bag(bag_dir: Path) -> bool:
         info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
         names = {t["topic_metadata"]["name"] for t in info["topics_with_message_count"]}
     except (OSError, KeyError, TypeError, yaml.YAMLError) as err:
-        raise HilError(f"{meta}: not a rosbag2 metadata file: {err}") from err
+        raise RecordError(f"{meta}: not a rosbag2 metadata file: {err}") from err
     return tp.TOPIC_FRAME_SET in names
 
 
@@ -236,7 +237,7 @@ def _open_source(bag: Path, topics: CameraTopics | None, calibration: Path | Non
         rec: Any = load_record(report_dir if (report_dir / "flight.jsonl").exists() else bag_dir)
         calib = calibration or (report_dir / "rig.yaml")
         if not Path(calib).exists():
-            raise HilError(f"no rig calibration next to the bag ({calib}); pass --calibration")
+            raise RecordError(f"no rig calibration next to the bag ({calib}); pass --calibration")
         frames = list(iter_camera_frames(bag_dir))
         names = {"left": "/camera/left/image_raw", "right": "/camera/right/image_raw"}
         return _Source(bag_dir, frames, rec, Path(calib), True, 0, names)
@@ -249,7 +250,7 @@ def _open_source(bag: Path, topics: CameraTopics | None, calibration: Path | Non
         names = {("left" if r.camera_id == 0 else "right") + ("" if r.kind == "rgb" else "_depth"): t
                  for t, r in cams.resolved.items()}
     if not Path(calibration).exists():
-        raise HilError(f"--calibration {calibration}: no such file")
+        raise RecordError(f"--calibration {calibration}: no such file")
     offset = FIRST_FRAME_NS - frames[0][1] if frames else 0
     frames = [(seq, cap + offset, rgb, dep) for seq, cap, rgb, dep in frames]
     empty = CommandTrack(*(np.zeros(0, dtype=np.int64),) * 2, np.zeros((0, 3)), np.zeros(0), np.zeros(0),
@@ -404,20 +405,20 @@ def run_replay(
 
     bag = Path(bag)
     if not bag.exists():
-        raise HilError(f"{bag}: no such bag or report folder")
+        raise RecordError(f"{bag}: no such bag or report folder")
     if not 0.0 <= min_answered <= 1.0:
-        raise HilError(f"--min-answered {min_answered}: expected a share between 0 and 1")
+        raise RecordError(f"--min-answered {min_answered}: expected a share between 0 and 1")
     out_dir = out or Path("runs") / "replay" / (bag.parent.name if bag.name == "bag" else bag.name)
     out_dir.mkdir(parents=True, exist_ok=True)
     src = _open_source(bag, topics, calibration, out_dir)
     rec, frames = src.record, src.frames
     if not frames:
-        raise HilError(f"{src.bag_dir}: the bag has no camera frames")
+        raise RecordError(f"{src.bag_dir}: the bag has no camera frames")
     summary = rec.summary
     has_depth = any(dep for _s, _c, _r, dep in frames)
     eff_mono = mono or ("oracle" if has_depth else "cnn")
     if eff_mono == "oracle" and not has_depth:
-        raise HilError(f"{src.bag_dir}: --mono oracle needs depth images in the bag (record with record_depth)")
+        raise RecordError(f"{src.bag_dir}: --mono oracle needs depth images in the bag (record with record_depth)")
     start = np.asarray(summary.get("start_enu") or [0.0, 0.0, 0.0], dtype=float)
     goal = np.asarray(summary.get("goal_enu") or [0.0, 0.0, 0.0], dtype=float)
     goal_ned = fr.enu_to_ned(goal - start)

@@ -106,3 +106,8 @@ def test_a_forest_flight_replays_bit_exact(hil_fly, tmp_path):
     assert code == 0, out["reasons"]
     assert out["matched"] == res.summary["setpoints"] > 40 and out["missing"] == 0
     assert out["max_velocity_diff_mps"] == 0.0 and out["max_yaw_diff_deg"] == 0.0
+
+
+def test_no_such_bag_is_bad_input(tmp_path, capsys):
+    assert main(["replay", str(tmp_path / "nothing")]) == 2
+    assert "no such bag" in capsys.readouterr().err
