@@ -92,16 +92,18 @@ def run(argv: Sequence[str] | None = None) -> int:
         from avoidance.config import load_config
         from avoidance.mavlink_client import OffboardClient
         from avoidance.mono import make_estimator
+        from avoidance.undistort import Undistorter
 
         cfg = apply_overrides(load_config(args.config), args)
         calib_path = args.calibration or cfg.calibration
         if calib_path is None:
             raise ConfigError("no rig calibration: pass --calibration PATH or set 'calibration' in the config")
         calib = load_calibration(calib_path)
+        undistort = Undistorter(calib)  # a distorted rig: images undistorted before everything else
         mono = make_estimator(cfg.mono, seed=args.seed)
         client = OffboardClient(args.mavlink, cfg.mavlink)
         source = open_source(args.camera)
-        app = StackApp(cfg, calib, source, client, mono, args.goal, baseline=args.baseline)
+        app = StackApp(cfg, undistort.pinhole, undistort.wrap(source), client, mono, args.goal, baseline=args.baseline)
         log.info(
             "avoidance-stack %s: altitude %.2f m, mono %s%s%s", __version__, cfg.avoid.altitude_m, cfg.mono.estimator,
             " (perfect)" if args.oracle_perfect else "", f", baseline {args.baseline}" if args.baseline else "",

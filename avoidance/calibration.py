@@ -29,6 +29,9 @@ F32 = NDArray[np.float32]
 LEFT = 0
 RIGHT = 1
 CAMERA_NAMES = {LEFT: "left", RIGHT: "right"}
+#: coefficients of each distortion model (OpenCV's names: plumb_bob = cv2, equidistant = cv2.fisheye)
+N_COEFFS = {"plumb_bob": 5, "equidistant": 4}
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
 
 
 class _Strict(BaseModel):
@@ -59,8 +62,8 @@ class Matrix(_Strict):
 
 class CameraCalibration(_Strict):
     camera_matrix: Matrix
-    distortion_model: Literal["plumb_bob"] = "plumb_bob"
-    distortion_coefficients: Matrix
+    distortion_model: Literal["plumb_bob", "equidistant"] = "plumb_bob"
+    distortion_coefficients: Matrix  # plumb_bob: k1, k2, p1, p2, k3; equidistant: k1, k2, k3, k4
     hfov_deg: float = Field(gt=0.0, lt=180.0)
     vfov_deg: float = Field(gt=0.0, lt=180.0)
     T_body_camera: Matrix
@@ -71,6 +74,10 @@ class CameraCalibration(_Strict):
             raise ValueError("camera_matrix must be 3x3")
         if (self.T_body_camera.rows, self.T_body_camera.cols) != (4, 4):
             raise ValueError("T_body_camera must be 4x4")
+        n = N_COEFFS[self.distortion_model]
+        if len(self.distortion_coefficients.data) != n:
+            raise ValueError(f"distortion_coefficients: {self.distortion_model} has {n} coefficients, "
+                             f"got {len(self.distortion_coefficients.data)}")
         r = self.T_body_camera.array()[:3, :3]
         if not np.allclose(r @ r.T, np.eye(3), atol=1e-5):
             raise ValueError("T_body_camera rotation is not orthonormal")
@@ -83,6 +90,11 @@ class CameraCalibration(_Strict):
     @property
     def dist(self) -> F64:
         return self.distortion_coefficients.array().ravel()
+
+    @property
+    def is_pinhole(self) -> bool:
+        """No distortion: plumb_bob with every coefficient zero."""
+        return self.distortion_model == "plumb_bob" and not bool(np.any(self.dist != 0.0))
 
     @property
     def R_body_camera(self) -> F64:  # noqa: N802
@@ -178,11 +190,22 @@ def load_calibration(path: Path | str) -> RigCalibration:
     return validate_model(RigCalibration, read_yaml(p, CalibrationError), str(p), CalibrationError)
 
 
+def undistort_points(cam: CameraCalibration, pts: F64) -> F64:
+    """Pixels (N, 1, 2) -> normalized undistorted coordinates (N, 2), with the camera's model."""
+    if cam.is_pinhole:
+        return np.asarray(cv2.undistortPoints(pts, cam.K, cam.dist), dtype=np.float64).reshape(-1, 2)
+    if cam.distortion_model == "equidistant":
+        out = cv2.fisheye.undistortPoints(pts, cam.K, cam.dist, criteria=_UNDISTORT_CRITERIA)
+    else:
+        out = cv2.undistortPoints(pts, cam.K, cam.dist, criteria=_UNDISTORT_CRITERIA)
+    return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+
+
 def pixel_rays(cam: CameraCalibration, width: int, height: int) -> F64:
     """Unit-z rays (H, W, 3) in the camera's optical frame, distortion removed."""
     xs, ys = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
     pts = np.stack([xs.ravel(), ys.ravel()], axis=1).reshape(-1, 1, 2)
-    und = cv2.undistortPoints(pts, cam.K, cam.dist).reshape(-1, 2)
+    und = undistort_points(cam, pts)
     rays = np.concatenate([und, np.ones((und.shape[0], 1))], axis=1)
     return rays.reshape(height, width, 3)
 

@@ -40,6 +40,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         duration_s=args.duration,
         images=not args.no_images,
         quiet=args.quiet,
+        rig=args.rig,
+        vehicle=args.vehicle,
     )
 
 
@@ -86,6 +88,32 @@ def _share(text: str) -> float:
     return v
 
 
+def add_rig_vehicle_args(p: argparse.ArgumentParser) -> None:
+    """``--rig`` and ``--vehicle`` (hil fly, campaign, acceptance)."""
+    p.add_argument("--rig", default=None, metavar="PRESET|FILE",
+                   help="fly this rig instead of the scenario's: a preset (sim, flight, forward) or a rig file "
+                        "(rig geometry, the stack's calibration, Kalibr camchain, ROS camera_calibration pair)")
+    p.add_argument("--vehicle", default=None, metavar="PRESET|FILE",
+                   help="fly this airframe instead of the scenario's: a preset in fixtures/vehicle or a vehicle YAML")
+
+
+def _cmd_import_calibration(args: argparse.Namespace) -> int:
+    from vehicle.calibration_io import load_rig_file
+    from vehicle.errors import ConfigError
+
+    try:
+        rig = load_rig_file(args.file, width=args.width, height=args.height,
+                            mount_position_flu_m=tuple(args.mount) if args.mount else None, pitch_deg=args.pitch)
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from exc
+    out = rig.to_yaml(args.out)
+    for n, c in rig.cameras.items():
+        print(f"{n}: {c.distortion_model} {c.hfov_deg:.1f} x {c.vfov_deg:.1f} deg, "
+              f"at {[round(float(x), 4) for x in c.T_body_camera[:3, 3]]} m (body FLU)")
+    print(f"{rig.image_width}x{rig.image_height}; wrote {out} (python -m avoidance --calibration {out})")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hil", description="Deterministic HIL harness for wide-stereo obstacle avoidance")
     p.add_argument("--version", action="version", version=f"hil {__version__}")
@@ -102,7 +130,19 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--duration", type=float, default=None, help="override the scenario's duration (s)")
     fly.add_argument("--no-images", action="store_true", help="do not record camera images in the bag")
     fly.add_argument("--quiet", action="store_true")
+    add_rig_vehicle_args(fly)
     fly.set_defaults(func=_cmd_fly)
+
+    imp = sub.add_parser("import-calibration",
+                         help="a Kalibr camchain, ROS camera_calibration pair or rig file -> the stack's calibration YAML")
+    imp.add_argument("file", type=Path, help="the calibration (see vehicle/calibration_io.py for the formats)")
+    imp.add_argument("--out", type=Path, required=True, help="the stack's calibration YAML to write")
+    imp.add_argument("--width", type=int, default=None, help="rescale to this width (default: the file's)")
+    imp.add_argument("--height", type=int, default=None, help="rescale to this height (default: the file's)")
+    imp.add_argument("--mount", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
+                     help="midpoint of the optical centres, body FLU metres (Kalibr/ROS; default 0.12 0 0.02)")
+    imp.add_argument("--pitch", type=float, default=None, help="downward tilt of the pair in degrees (Kalibr/ROS)")
+    imp.set_defaults(func=_cmd_import_calibration)
 
     sc = sub.add_parser("scenarios", help="list the shipped scenarios")
     sc.set_defaults(func=_cmd_scenarios)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from hil.checks import judge
 from hil.runner import FlightOptions, fly
-from hil.scenario import DEFAULT_SCENARIO, load_scenario
+from hil.scenario import DEFAULT_SCENARIO, load_scenario, with_rig_vehicle
 
 
 def run_flight_job(
@@ -23,8 +23,10 @@ def run_flight_job(
     duration_s: float | None = None,
     images: bool = True,
     quiet: bool = False,
+    rig: str | None = None,
+    vehicle: str | None = None,
 ) -> int:
-    sc = load_scenario(scenario or DEFAULT_SCENARIO)
+    sc = with_rig_vehicle(load_scenario(scenario or DEFAULT_SCENARIO), rig, vehicle)
     eff_seed = sc.seed if seed is None else seed
     out_dir = out or Path("runs") / "fly" / f"{sc.name}-seed{eff_seed}"
     opts = FlightOptions(

@@ -2,7 +2,10 @@
 
 Geometry (all documented in the calibration file the stack reads):
 
-* Camera optical frame is OpenCV's (x right, y down, z forward). Square pixels, no distortion.
+* Camera optical frame is OpenCV's (x right, y down, z forward). A preset rig has square
+  pixels and no distortion; a rig from a file (``RigConfig.file``: the stack's calibration,
+  Kalibr camchain or ROS camera_calibration pair, see vehicle.calibration_io) may have any
+  intrinsics and plumb_bob or equidistant distortion (rendered as vehicle.lens describes).
 * Pixel coordinates follow OpenCV: the centre of the top-left pixel is (0, 0), so the image
   centre is ``cx = (W - 1) / 2``, ``cy = (H - 1) / 2``; ``fx = fy = (W / 2) / tan(HFOV / 2)``.
 * The left camera sits at ``+baseline/2`` on body y and is yawed ``+yaw`` (toward +y, left);
@@ -29,6 +32,7 @@ from pydantic import Field, model_validator
 from vehicle.config import StrictModel, load_yaml_model, read_yaml, resolve_preset, validate_model
 from vehicle.errors import ConfigError, SimulationError
 from vehicle.frames import quat_xyzw_to_matrix
+from vehicle.lens import N_COEFFS, LensRender, distort_normalized, has_distortion, lens_render
 
 F64 = NDArray[np.float64]
 CameraName = Literal["left", "right"]
@@ -75,18 +79,70 @@ def load_rig_preset(name_or_path: str | Path) -> RigPreset:
 
 
 class RigConfig(StrictModel):
-    """Which rig the simulation carries: a preset, a resolution, optional overrides."""
+    """Which rig the simulation carries: a preset and a resolution, or a calibration file.
+
+    With ``file`` (the stack's calibration YAML, a Kalibr camchain or a ROS camera_calibration
+    pair: vehicle.calibration_io) the rig is the file's: intrinsics, distortion, relative pose
+    and resolution; ``width``/``height`` rescale it. ``mount_position_flu_m`` and ``pitch_deg``
+    place an imported pair that has no body pose (Kalibr, ROS) on the body.
+    """
 
     preset: str = "sim"
     resolution: Literal["160x120", "320x240", "640x480"] = "320x240"
     baseline_m: float | None = Field(default=None, gt=0)
+    file: str | None = None
+    width: int | None = Field(default=None, ge=16, le=4096)
+    height: int | None = Field(default=None, ge=16, le=4096)
+    mount_position_flu_m: tuple[float, float, float] | None = None
+    pitch_deg: float | None = None
+    near_m: float = Field(default=0.05, gt=0)
+    far_m: float = Field(default=60.0, gt=0)
 
     def resolve(self) -> tuple[RigPreset, int, int]:
+        """The preset and resolution of a preset rig (a file rig: an approximate preset, see build)."""
+        if self.file is not None:
+            rig = self.build_calibration()
+            return _preset_of(rig, self.near_m, self.far_m), rig.image_width, rig.image_height
         pr = load_rig_preset(self.preset)
         if self.baseline_m is not None:
             pr = validate_model(RigPreset, {**pr.model_dump(), "baseline_m": self.baseline_m}, "rig")
         w, h = RESOLUTIONS[self.resolution]
+        if self.width is not None or self.height is not None:
+            w, h = self.width or w, self.height or h
         return pr, w, h
+
+    def build_calibration(self) -> RigCalibration:
+        """The calibration the rig renders (and the stack reads)."""
+        if self.file is None:
+            pr, w, h = self.resolve()
+            return build_calibration(pr, w, h)
+        from vehicle.calibration_io import load_rig_file
+
+        return load_rig_file(self.file, width=self.width, height=self.height,
+                             mount_position_flu_m=self.mount_position_flu_m, pitch_deg=self.pitch_deg)
+
+    def build(self, renderer: int = p.ER_TINY_RENDERER) -> StereoRig:
+        """The rig itself."""
+        if self.file is None:
+            pr, w, h = self.resolve()
+            return StereoRig(pr, w, h, renderer)
+        rig = self.build_calibration()
+        return StereoRig(_preset_of(rig, self.near_m, self.far_m), rig.image_width, rig.image_height, renderer,
+                         calibration=rig)
+
+
+def _preset_of(rig: RigCalibration, near_m: float, far_m: float) -> RigPreset:
+    """A preset-shaped summary of a file rig (name, FOVs, baseline, clip planes; not validated:
+    a pair from a file need not be symmetric)."""
+    cl, cr = rig.cameras["left"], rig.cameras["right"]
+    yaw = math.degrees(math.atan2(cl.T_body_camera[1, 2], cl.T_body_camera[0, 2])
+                       - math.atan2(cr.T_body_camera[1, 2], cr.T_body_camera[0, 2])) / 2.0
+    base = float(np.linalg.norm(cl.T_body_camera[:3, 3] - cr.T_body_camera[:3, 3]))
+    mid = (cl.T_body_camera[:3, 3] + cr.T_body_camera[:3, 3]) / 2.0
+    return RigPreset.model_construct(
+        name=rig.rig_name, hfov_deg=cl.hfov_deg, total_hfov_deg=cl.hfov_deg + 2.0 * yaw, baseline_m=base,
+        mount_position_flu_m=(float(mid[0]), float(mid[1]), float(mid[2])), pitch_deg=0.0, near_m=near_m, far_m=far_m,
+    )
 
 
 def _rot_z(a: float) -> F64:
@@ -102,16 +158,18 @@ def _rot_y(a: float) -> F64:
 @dataclass(frozen=True)
 class CameraCalibration:
     camera_matrix: F64  # 3×3 K
-    distortion: F64  # 5 plumb_bob coefficients (all zero)
+    distortion: F64  # plumb_bob: k1, k2, p1, p2, k3 (all zero on a preset rig); equidistant: k1..k4
     hfov_deg: float
     vfov_deg: float
     T_body_camera: F64  # 4×4, optical frame -> body FLU
+    distortion_model: str = "plumb_bob"  # or "equidistant" (vehicle.lens)
 
     def to_dict(self) -> dict[str, Any]:
+        n = len(self.distortion)
         return {
             "camera_matrix": {"rows": 3, "cols": 3, "data": [float(v) for v in self.camera_matrix.ravel()]},
-            "distortion_model": "plumb_bob",
-            "distortion_coefficients": {"rows": 1, "cols": 5, "data": [float(v) for v in self.distortion]},
+            "distortion_model": self.distortion_model,
+            "distortion_coefficients": {"rows": 1, "cols": n, "data": [float(v) for v in self.distortion]},
             "hfov_deg": float(self.hfov_deg),
             "vfov_deg": float(self.vfov_deg),
             "T_body_camera": {"rows": 4, "cols": 4, "data": [float(v) for v in self.T_body_camera.ravel()]},
@@ -120,10 +178,13 @@ class CameraCalibration:
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str) -> CameraCalibration:
         try:
+            model = str(d.get("distortion_model", "plumb_bob"))
+            if model not in N_COEFFS:
+                raise ValueError(f"distortion_model {model!r}: expected one of {sorted(N_COEFFS)}")
             k = np.array(d["camera_matrix"]["data"], dtype=float).reshape(3, 3)
-            dist = np.array(d["distortion_coefficients"]["data"], dtype=float).reshape(5)
+            dist = np.array(d["distortion_coefficients"]["data"], dtype=float).reshape(N_COEFFS[model])
             t = np.array(d["T_body_camera"]["data"], dtype=float).reshape(4, 4)
-            return cls(k, dist, float(d["hfov_deg"]), float(d["vfov_deg"]), t)
+            return cls(k, dist, float(d["hfov_deg"]), float(d["vfov_deg"]), t, model)
         except (KeyError, TypeError, ValueError) as err:
             raise ConfigError(f"{where}: malformed camera calibration: {err!r}") from err
 
@@ -241,16 +302,23 @@ def depth_buffer_to_z(buf: NDArray[np.floating[Any]], near: float, far: float) -
 class StereoRig:
     """Renders both cameras at the body's current pose. Created by :class:`~vehicle.sim.Simulation`."""
 
-    def __init__(self, preset: RigPreset, width: int, height: int, renderer: int = p.ER_TINY_RENDERER) -> None:
+    def __init__(self, preset: RigPreset, width: int, height: int, renderer: int = p.ER_TINY_RENDERER,
+                 calibration: RigCalibration | None = None) -> None:
         self.preset = preset
         self.width = width
         self.height = height
         self.renderer = renderer
-        self.calibration = build_calibration(preset, width, height)
-        self._proj = {
-            n: opengl_projection(c.camera_matrix, width, height, preset.near_m, preset.far_m)
-            for n, c in self.calibration.cameras.items()
+        self.calibration = build_calibration(preset, width, height) if calibration is None else calibration
+        #: distorted cameras: the wide pinhole render and its remap (vehicle.lens)
+        self.lens: dict[str, LensRender] = {
+            n: lens_render(c.camera_matrix, c.distortion_model, c.distortion, width, height, f"rig camera {n}")
+            for n, c in self.calibration.cameras.items() if has_distortion(c.distortion, c.distortion_model)
         }
+        self._proj = {}
+        for n, c in self.calibration.cameras.items():
+            lens = self.lens.get(n)
+            k, (w, h) = (c.camera_matrix, (width, height)) if lens is None else (lens.render_k, lens.render_size)
+            self._proj[n] = opengl_projection(k, w, h, preset.near_m, preset.far_m)
 
     def camera_pose_enu(self, src: PoseSource, camera: CameraName) -> tuple[F64, F64]:
         """(position ENU, R_enu_optical) of one camera now."""
@@ -267,10 +335,12 @@ class StereoRig:
         return [float(v) for v in m.T.ravel()]
 
     def render_camera(self, src: PoseSource, camera: CameraName) -> CameraImage:
+        lens = self.lens.get(camera)
+        w, h = (self.width, self.height) if lens is None else lens.render_size
         try:
             _, _, rgba, depth, _ = p.getCameraImage(
-                self.width,
-                self.height,
+                w,
+                h,
                 viewMatrix=self.view_matrix(src, camera),
                 projectionMatrix=self._proj[camera],
                 renderer=self.renderer,
@@ -280,9 +350,10 @@ class StereoRig:
             )
         except p.error as err:
             raise SimulationError(f"render of camera {camera!r} failed: {err}") from err
-        rgb = np.asarray(rgba, dtype=np.uint8).reshape(self.height, self.width, 4)[:, :, :3].copy()
-        z = depth_buffer_to_z(np.asarray(depth, dtype=np.float32).reshape(self.height, self.width),
-                              self.preset.near_m, self.preset.far_m)
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[:, :, :3].copy()
+        z = depth_buffer_to_z(np.asarray(depth, dtype=np.float32).reshape(h, w), self.preset.near_m, self.preset.far_m)
+        if lens is not None:
+            rgb, z = lens.apply_rgb(rgb), lens.apply_depth(z)
         return CameraImage(CAMERA_IDS[camera], src.time_ns, rgb, z)
 
     def render(self, src: PoseSource) -> StereoFrame:
@@ -294,8 +365,11 @@ class StereoRig:
         pts = np.atleast_2d(np.asarray(points_enu_m, dtype=float))
         c_pos, r_wc = self.camera_pose_enu(src, camera)
         pc = (pts - c_pos) @ r_wc  # rows: R_wc^T (p - c)
-        k = self.calibration.cameras[camera].camera_matrix
+        cal = self.calibration.cameras[camera]
+        k = cal.camera_matrix
         z = pc[:, 2]
+        if camera in self.lens:
+            return distort_normalized(pc[:, :2] / z[:, None], k, cal.distortion_model, cal.distortion), z
         uv = np.stack([k[0, 0] * pc[:, 0] / z + k[0, 2], k[1, 1] * pc[:, 1] / z + k[1, 2]], axis=1)
         return uv, z
 

@@ -198,8 +198,7 @@ class Simulation:
         self.imu = Imu(self, self.config.imu, np.random.default_rng(ss[0]))
         self.gps = PositionSensor(self, self.config.position, np.random.default_rng(ss[1]))
         self.baro = Barometer(self, self.config.baro, np.random.default_rng(ss[2]))
-        preset, w, h = self.config.rig.resolve()
-        self.rig = StereoRig(preset, w, h)
+        self.rig: StereoRig = self.config.rig.build()
         self._collect_contacts()
 
     # ---- clock and state --------------------------------------------------------------------

@@ -16,6 +16,14 @@ def _cmd(args: argparse.Namespace) -> int:
     from hil.campaign.cli import progress_bar
 
     prof = load_profile(args.profile)
+    pin = {k: (str(Path(v).resolve()) if Path(v).suffix in (".yaml", ".yml") else v)
+           for k, v in (("rig", args.rig), ("vehicle", args.vehicle)) if v is not None}
+    if pin:  # the command line's drone replaces the profile's; every check must still resolve
+        from hil.acceptance.profile import check_scenario
+
+        prof = prof.model_copy(update=pin)
+        for chk in prof.checks:
+            check_scenario(chk, rig=prof.rig, vehicle=prof.vehicle)
     out = args.out or Path("runs") / "acceptance" / prof.name
     n = sum(len(c.seeds) for c in prof.checks)
     with progress_bar(n, f"acceptance {prof.name}", args.quiet) as done:
@@ -43,4 +51,7 @@ def register(sub: Any) -> None:
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per core)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/acceptance/<profile>)")
     p.add_argument("--quiet", action="store_true")
+    from hil.cli import add_rig_vehicle_args
+
+    add_rig_vehicle_args(p)
     p.set_defaults(func=_cmd)

@@ -14,7 +14,14 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from hil.errors import ScenarioError
-from hil.scenario import REPO_ROOT, PassCriteria, Scenario, load_scenario, scenario_from_dict
+from hil.scenario import (
+    REPO_ROOT,
+    PassCriteria,
+    Scenario,
+    load_scenario,
+    scenario_from_dict,
+    with_rig_vehicle,
+)
 from vehicle.config import read_yaml, validate_model
 
 PROFILE_DIR = REPO_ROOT / "fixtures" / "acceptance"
@@ -63,8 +70,13 @@ class AcceptanceCheck(_Strict):
 
 
 class AcceptanceProfile(_Strict):
+    """``rig`` and ``vehicle`` (a preset name or a file, relative to the profile) pin the drone:
+    every check flies that rig and airframe, so the verdict is for one drone."""
+
     name: str
     description: str = ""
+    rig: str | None = Field(default=None, description="rig preset or rig file every check flies")
+    vehicle: str | None = Field(default=None, description="vehicle preset or file every check flies")
     checks: list[AcceptanceCheck] = Field(min_length=1)
 
     @field_validator("checks")
@@ -89,18 +101,26 @@ def load_profile(name_or_path: str | Path | None = None) -> AcceptanceProfile:
     path = resolve_profile_path(name_or_path)
     data = read_yaml(path, AcceptanceProfileError)
     prof = validate_model(AcceptanceProfile, data, str(path), AcceptanceProfileError)
+    files = {k: str((path.parent / v).resolve()) for k, v in (("rig", prof.rig), ("vehicle", prof.vehicle))
+             if v is not None and Path(v).suffix in (".yaml", ".yml")}
+    prof = prof.model_copy(update=files)
+    for key in files:
+        if not Path(files[key]).is_file():
+            raise AcceptanceProfileError(f"{path}: {key}: {files[key]}: no such file")
     for c in prof.checks:  # every scenario must resolve now, not in the middle of a run
         try:
-            check_scenario(c)
+            check_scenario(c, rig=prof.rig, vehicle=prof.vehicle)
         except ScenarioError as exc:
             raise AcceptanceProfileError(f"{path}: checks.{c.name}: {exc}") from exc
     return prof
 
 
 def check_scenario(check: AcceptanceCheck, stack_config: str | None = None,
-                   extra_stack_args: list[str] | None = None) -> Scenario:
-    """The scenario a check flies: its base, the overrides, its thresholds, the stack config."""
-    base = load_scenario(check.scenario)
+                   extra_stack_args: list[str] | None = None, rig: str | None = None,
+                   vehicle: str | None = None) -> Scenario:
+    """The scenario a check flies: its base, the overrides, its thresholds, the stack config,
+    and the profile's rig and vehicle (they replace the check's)."""
+    base = with_rig_vehicle(load_scenario(check.scenario), rig, vehicle, f"acceptance check {check.name}")
     data = base.model_dump(mode="json")
     for k, v in check.overrides.items():
         if k == "world" and isinstance(v, dict):

@@ -114,6 +114,10 @@ def run_acceptance(
         "weights_sha256": sha256_file(weights),
         "config": None if config is None else str(config),
         "config_sha256": sha256_file(config),
+        "rig": profile.rig,
+        "rig_sha256": sha256_file(Path(profile.rig)) if profile.rig and Path(profile.rig).is_file() else None,
+        "vehicle": profile.vehicle,
+        "vehicle_sha256": sha256_file(Path(profile.vehicle)) if profile.vehicle and Path(profile.vehicle).is_file() else None,
         "harness_version": HARNESS_VERSION,
         "started_utc": datetime.now(UTC).isoformat(timespec="seconds"),
     }
@@ -121,7 +125,7 @@ def run_acceptance(
     jobs: list[FlightJob] = []
     for c in profile.checks:
         sc = check_scenario(c, stack_config=None if config is None else str(Path(config).resolve()),
-                            extra_stack_args=extra)
+                            extra_stack_args=extra, rig=profile.rig, vehicle=profile.vehicle)
         for s in c.seeds:
             jobs.append(FlightJob(key=f"{c.name}/{s}", group=c.name, index=s, seed=s,
                                   scenario=sc.model_copy(update={"seed": s}).model_dump(mode="json"),

@@ -7,6 +7,8 @@ Variants (each flies every field of the campaign, with the same flight seed):
   stack flies straight at the goal). Shows the fields are hard.
 * ``oracle_depth``: ``stack.mono = oracle`` with ``--oracle-perfect`` in ``stack.extra_args``
   (undistorted ground-truth depth): the controller's upper bound.
+* ``rig_<name>`` (``--rig-variant``, any number): the ``avoidance`` variant on another rig
+  (a preset or a rig file), e.g. the paper's field-of-view comparison.
 
 The table (``campaign.json`` ``table`` and ``campaign.md``) is a function of the base scenario,
 the campaign seed, N and the jitter: wall-clock figures live in a separate ``timing`` block.
@@ -40,10 +42,32 @@ N_WORST = 5
 END_AFTER_GOAL_S = 2.0
 
 
-def variant_scenario(base: Scenario, variant: str) -> Scenario:
-    """The scenario a variant flies (same world and seed as ``base``)."""
+#: rig variants (``hil campaign --rig-variant``) are named this prefix + the preset or file stem
+RIG_VARIANT_PREFIX = "rig_"
+
+
+def rig_variants(specs: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """Variant name -> scenario ``rig`` block of each ``--rig-variant PRESET|FILE``."""
+    from hil.scenario import rig_block
+
+    out: dict[str, dict[str, Any]] = {}
+    for spec in specs:
+        name = RIG_VARIANT_PREFIX + (spec if "/" not in spec and not spec.endswith((".yaml", ".yml")) else Path(spec).stem)
+        if name in out:
+            raise CampaignError(f"--rig-variant {spec}: a second variant named {name}")
+        out[name] = rig_block(spec)
+    return out
+
+
+def variant_scenario(base: Scenario, variant: str, rigs: dict[str, dict[str, Any]] | None = None) -> Scenario:
+    """The scenario a variant flies (same world and seed as ``base``); a rig variant (``rigs``)
+    is the avoidance variant on another rig."""
     if variant == VARIANT_AVOIDANCE:
         return base
+    if rigs and variant in rigs:
+        from hil.scenario import scenario_from_dict
+
+        return scenario_from_dict({**base.model_dump(mode="json"), "rig": rigs[variant]}, f"rig variant {variant}")
     stack = base.stack.model_copy()
     if variant == VARIANT_STRAIGHT:
         stack = stack.model_copy(update={"kind": "straight"})
@@ -73,6 +97,8 @@ class CampaignConfig:
     #: a flight ends this long after it reached the goal (its outcome is decided); None flies
     #: each mission to the end, landing included (``hil campaign --full-flights``)
     end_after_goal_s: float | None = END_AFTER_GOAL_S
+    #: rig variants flown beside the others on the same fields (name -> rig block, rig_variants())
+    rigs: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
 @dataclass
@@ -93,11 +119,12 @@ def draw_fields(base: Scenario, n: int, seed: int, jitter: FieldJitter) -> list[
 
 
 def build_jobs(fields: Sequence[FieldDraw], variants: Sequence[str], out_dir: Path,
-               stack_command: list[str] | None, end_after_goal_s: float | None = None) -> list[FlightJob]:
+               stack_command: list[str] | None, end_after_goal_s: float | None = None,
+               rigs: dict[str, dict[str, Any]] | None = None) -> list[FlightJob]:
     jobs: list[FlightJob] = []
     for v in variants:
         for f in fields:
-            sc = variant_scenario(f.scenario, v)
+            sc = variant_scenario(f.scenario, v, rigs)
             jobs.append(FlightJob(
                 key=f"{v}/{f.index:04d}", group=v, index=f.index, seed=f.seed,
                 scenario=sc.model_dump(mode="json"), out_dir=str(out_dir / "flights" / v / f"{f.index:04d}"),
@@ -179,9 +206,10 @@ def run_campaign(
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     variants = [VARIANT_AVOIDANCE, *BASELINES] if cfg.baselines else [VARIANT_AVOIDANCE]
+    variants += list(cfg.rigs)
     t0 = time.monotonic()
     fields = draw_fields(base, cfg.flights, cfg.seed, cfg.jitter)
-    jobs = build_jobs(fields, variants, out, cfg.stack_command, cfg.end_after_goal_s)
+    jobs = build_jobs(fields, variants, out, cfg.stack_command, cfg.end_after_goal_s, cfg.rigs)
     outcomes = execute(jobs, workers=cfg.workers, scheduler=cfg.scheduler, fly_fn=fly_fn, on_done=on_done)
     wall = time.monotonic() - t0
     table = campaign_table(base, cfg, fields, outcomes, variants)

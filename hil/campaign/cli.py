@@ -40,17 +40,19 @@ def progress_bar(total: int, label: str, quiet: bool) -> Iterator[Callable[[dict
 
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
-    from hil.campaign.campaign import CampaignConfig, run_campaign
+    from hil.campaign.campaign import CampaignConfig, rig_variants, run_campaign
     from hil.campaign.report import markdown_table
-    from hil.scenario import load_scenario
+    from hil.scenario import load_scenario, with_rig_vehicle
 
-    sc = load_scenario(args.scenario)
+    sc = with_rig_vehicle(load_scenario(args.scenario), args.rig, args.vehicle)
+    rigs = rig_variants(args.rig_variant)
     out = args.out or Path("runs") / "campaign" / f"{sc.name}-seed{args.seed}-n{args.flights}"
     cfg = CampaignConfig(flights=args.flights, seed=args.seed, out_dir=out, workers=args.workers,
                          scheduler=args.scheduler, baselines=args.baselines,
                          end_after_goal_s=None if args.full_flights else END_AFTER_GOAL_S,
-                         stack_command=shlex.split(args.stack_command) if args.stack_command else None)
-    n_total = args.flights * (3 if args.baselines else 1)
+                         stack_command=shlex.split(args.stack_command) if args.stack_command else None,
+                         rigs=rigs)
+    n_total = args.flights * ((3 if args.baselines else 1) + len(rigs))
     with progress_bar(n_total, f"campaign {sc.name}", args.quiet) as done:
         res = run_campaign(sc, cfg, on_done=done)
     print(markdown_table(res.table))
@@ -109,6 +111,11 @@ def register(sub: Any) -> None:
                         f"{END_AFTER_GOAL_S:.0f} s after it reached the goal, when its outcome is decided)")
     c.add_argument("--max-collision-upper", type=float, default=None, help="fail (exit 1) when the collision rate's 95 %% upper bound exceeds this")
     c.add_argument("--min-goal-rate", type=float, default=None, help="fail (exit 1) when the goal rate is below this")
+    c.add_argument("--rig-variant", action="append", default=[], metavar="PRESET|FILE",
+                   help="also fly the stack on this rig on the same fields (variant rig_<name>; repeatable)")
+    from hil.cli import add_rig_vehicle_args
+
+    add_rig_vehicle_args(c)
     _common(c)
     c.set_defaults(func=_cmd_campaign)
 

@@ -152,8 +152,8 @@ class Flight:
         self.world = generate_world(spec, seed=self.seed)
         self.sim_config = SimConfig.model_validate(
             {
-                "quad": self.sc.vehicle_preset,
-                "rig": {"preset": self.sc.rig.preset, "resolution": f"{self.sc.rig.width}x{self.sc.rig.height}"},
+                "quad": self.sc.quad,
+                "rig": self.sc.rig.sim_config(),
             }
         )
         self.sim = Simulation(self.sim_config, self.world, seed=self.seed)
