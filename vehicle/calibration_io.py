@@ -14,7 +14,10 @@
   extrinsics: {R, T}}`` naming one ``camera_calibration`` YAML per camera (``image_width``,
   ``image_height``, ``camera_matrix``, ``distortion_model: plumb_bob | equidistant``,
   ``distortion_coefficients``) and OpenCV ``stereoCalibrate``'s R, T: ``x_right = R x_left + T``
-  (metres). Relative paths are relative to the pair file.
+  (metres). The camera files may also be OpenCV FileStorage YAML with the same keys (as
+  OpenCV's calibration sample writes them; no ``distortion_model`` reads as plumb_bob), and
+  ``extrinsics`` may name a FileStorage file holding ``R`` and ``T`` (as ``stereoCalibrate``'s
+  sample writes ``extrinsics.yml``). Relative paths are relative to the pair file.
 
 Kalibr and ROS files hold no body pose. Such a pair is placed on the body so that the mean of
 its two optical axes looks along body +x (tilted down by ``pitch_deg``), the baseline is level,
@@ -28,9 +31,11 @@ the key.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
@@ -89,7 +94,7 @@ class RosCamera(_Foreign):
     image_width: int = Field(ge=16)
     image_height: int = Field(ge=16)
     camera_matrix: RosMatrix
-    distortion_model: Literal["plumb_bob", "equidistant"]
+    distortion_model: Literal["plumb_bob", "equidistant"] = "plumb_bob"  # OpenCV files have none
     distortion_coefficients: RosMatrix
 
 
@@ -104,7 +109,46 @@ class RosPair(BaseModel):
     name: str = "ros_pair"
     left: str
     right: str
-    extrinsics: Extrinsics
+    extrinsics: Extrinsics | str = Field(description="{R, T}, or an OpenCV FileStorage file with R and T")
+
+
+def _is_opencv_storage(path: Path) -> bool:
+    head = path.read_text(errors="replace")[:4096]
+    return head.startswith("%YAML:") or "!!opencv-matrix" in head
+
+
+def _storage_node(node: Any) -> Any:
+    if node.isMap() and {"rows", "cols", "data"} <= set(node.keys()):
+        m = np.asarray(node.mat(), dtype=np.float64)
+        return {"rows": int(m.shape[0]), "cols": int(m.shape[1] if m.ndim > 1 else 1), "data": m.ravel().tolist()}
+    if node.isMap():
+        names: Sequence[str] = node.keys()  # a FileNode, not a dict
+        return {k: _storage_node(node.getNode(k)) for k in names}
+    if node.isSeq():
+        return [_storage_node(node.at(i)) for i in range(node.size())]
+    if node.isString():
+        return node.string()
+    if node.isInt():
+        return int(node.real())
+    return float(node.real())
+
+
+def read_calibration_yaml(path: Path) -> dict[str, Any]:
+    """A YAML mapping: plain YAML (ROS, Kalibr, ours) or OpenCV's FileStorage YAML
+    (``%YAML:1.0`` / ``!!opencv-matrix``, as ``cv2.FileStorage`` and OpenCV's calibration
+    samples write), whose matrices become ``{rows, cols, data}`` like ROS's."""
+    if not path.is_file() or not _is_opencv_storage(path):
+        return read_yaml(path)
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+        try:
+            root = fs.root()
+            names: Sequence[str] = root.keys()
+            return {k: _storage_node(root.getNode(k)) for k in names}
+        finally:
+            fs.release()
+    except cv2.error as err:
+        raise ConfigError(f"{path}: not a valid OpenCV FileStorage YAML: {err}") from err
 
 
 def _matrix(data: Any, shape: tuple[int, int], where: str) -> F64:
@@ -215,7 +259,7 @@ def _kalibr(data: dict[str, Any], path: Path, mount: tuple[float, float, float] 
 def _ros_camera(path: Path, where: str) -> tuple[F64, str, F64, int, int]:
     if not path.is_file():
         raise ConfigError(f"{where}: {path}: no such file")
-    cam = validate_model(RosCamera, read_yaml(path), str(path))
+    cam = validate_model(RosCamera, read_calibration_yaml(path), str(path))
     k = _matrix(cam.camera_matrix.data, (3, 3), f"{path}: camera_matrix")
     model, d = _coeffs(cam.distortion_model, cam.distortion_coefficients.data, f"{path}: distortion_coefficients")
     return k, model, d, cam.image_width, cam.image_height
@@ -227,8 +271,17 @@ def _ros_pair(data: dict[str, Any], path: Path, mount: tuple[float, float, float
     base = path.parent
     left = _ros_camera(base / pair.left, f"{path}: left")
     right = _ros_camera(base / pair.right, f"{path}: right")
-    r = _rotation(_matrix(pair.extrinsics.R, (3, 3), f"{path}: extrinsics.R"), f"{path}: extrinsics.R")
-    t = np.asarray(pair.extrinsics.T, dtype=np.float64)
+    ext, where = pair.extrinsics, f"{path}: extrinsics"
+    if isinstance(ext, str):
+        f = base / ext
+        if not f.is_file():
+            raise ConfigError(f"{where}: {f}: no such file")
+        d = read_calibration_yaml(f)
+        d = {k: (v["data"] if isinstance(v, dict) and "data" in v else v) for k, v in d.items() if k in ("R", "T")}
+        ext, where = validate_model(Extrinsics, d, str(f)), str(f)
+    r = _rotation(_matrix(ext.R, (3, 3), f"{where}: R" if isinstance(pair.extrinsics, str) else f"{where}.R"),
+                  f"{where}: R")
+    t = np.asarray(ext.T, dtype=np.float64)
     return _pair(pair.name, left, right, r, t, mount, pitch, str(path))
 
 

@@ -151,3 +151,34 @@ def test_placed_pair_keeps_the_relative_pose(rx: float, ry: float, rz: float, tx
     assert math.degrees(math.atan2(-axis[2], axis[0])) == pytest.approx(pitch, abs=1e-6)
     base = t_br[:3, 3] - t_bl[:3, 3]  # level: only along the mean axis and body -y
     assert base[1] < 0 and abs(float(base @ np.cross(axis / np.linalg.norm(axis), [0.0, 1.0, 0.0]))) < 1e-9
+
+
+def test_opencv_filestorage_cameras_and_extrinsics(tmp_path: Path) -> None:
+    """Camera files and extrinsics as OpenCV writes them (cv2.FileStorage, !!opencv-matrix)
+    give the same rig as the ROS files with the same numbers."""
+    import cv2
+
+    ros = yaml.safe_load((CAL / "ros_pair" / "left.yaml").read_text())
+    pair = yaml.safe_load(ROS.read_text())
+    for side in ("left", "right"):
+        fs = cv2.FileStorage(str(tmp_path / f"{side}.yml"), cv2.FILE_STORAGE_WRITE)
+        fs.write("image_width", ros["image_width"])
+        fs.write("image_height", ros["image_height"])
+        fs.write("camera_matrix", np.asarray(ros["camera_matrix"]["data"], dtype=np.float64).reshape(3, 3))
+        fs.write("distortion_coefficients", np.asarray(ros["distortion_coefficients"]["data"]).reshape(1, 5))
+        fs.release()
+    fs = cv2.FileStorage(str(tmp_path / "extrinsics.yml"), cv2.FILE_STORAGE_WRITE)
+    fs.write("R", np.asarray(pair["extrinsics"]["R"], dtype=np.float64).reshape(3, 3))
+    fs.write("T", np.asarray(pair["extrinsics"]["T"], dtype=np.float64).reshape(3, 1))
+    fs.release()
+    assert "!!opencv-matrix" in (tmp_path / "left.yml").read_text()
+    f = tmp_path / "pair.yaml"
+    f.write_text(yaml.safe_dump({"name": "cv", "left": "left.yml", "right": "right.yml", "extrinsics": "extrinsics.yml"}))
+    a, b = load_rig_file(f), load_rig_file(ROS)
+    for n in ("left", "right"):
+        assert np.allclose(a.cameras[n].camera_matrix, b.cameras[n].camera_matrix)
+        assert np.allclose(a.cameras[n].distortion, b.cameras[n].distortion)
+        assert _poses_equal(a.cameras[n].T_body_camera, b.cameras[n].T_body_camera)
+    f.write_text(yaml.safe_dump({"left": "left.yml", "right": "right.yml", "extrinsics": "gone.yml"}))
+    with pytest.raises(ConfigError, match=re.escape(f"{f}: extrinsics: {tmp_path / 'gone.yml'}: no such file")):
+        load_rig_file(f)
