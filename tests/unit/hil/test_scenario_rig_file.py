@@ -109,6 +109,26 @@ def test_rig_variants_fly_the_same_fields_on_their_rigs(tmp_path: Path) -> None:
     assert variant_scenario(base, "rig_forward", rigs).rig.preset == "forward"
 
 
+def test_campaign_table_has_the_rig_variants_beside_the_others(tmp_path: Path) -> None:
+    sys.path.insert(0, str(Path(__file__).resolve().parent / "campaign"))
+    from kinematic import kinematic_fly
+
+    from hil.campaign import CampaignConfig, run_campaign
+
+    rigs = rig_variants(["forward", "flight"])
+    res = run_campaign(load_scenario("forest_25x25"), CampaignConfig(
+        flights=2, seed=5, out_dir=tmp_path, workers=1, baselines=False, rigs=rigs, write_worst_reports=False),
+        fly_fn=kinematic_fly)
+    assert list(res.table["variants"]) == ["avoidance", "rig_forward", "rig_flight"]
+    assert all(v["flights"] == 2 for v in res.table["variants"].values())
+    assert {o["group"] for o in res.outcomes} == {"avoidance", "rig_forward", "rig_flight"}
+    flown = {o["group"]: scenario_from_dict(yaml.safe_load((tmp_path / "flights" / o["group"] / "0000" /
+                                                            "scenario.json").read_text())).rig.preset
+             for o in res.outcomes if o["index"] == 0}
+    assert flown == {"avoidance": "sim", "rig_forward": "forward", "rig_flight": "flight"}
+    assert "rig_forward" in (tmp_path / "campaign.md").read_text()
+
+
 def test_acceptance_profile_pins_the_rig_and_vehicle(tmp_path: Path) -> None:
     (tmp_path / "my_rig.yaml").write_text(KALIBR.read_text())
     (tmp_path / "my_quad.yaml").write_text(QUAD.read_text())
