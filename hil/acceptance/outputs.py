@@ -7,7 +7,8 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
-PROPERTY_KEYS = ("profile", "verdict", "harness_version", "weights", "weights_sha256", "config", "config_sha256")
+PROPERTY_KEYS = ("profile", "verdict", "harness_version", "weights", "weights_sha256", "config", "config_sha256",
+                 "rig", "rig_sha256", "vehicle", "vehicle_sha256")
 
 
 def write_junit(summary: dict[str, Any], outcomes: list[dict[str, Any]], path: Path) -> Path:
@@ -42,6 +43,13 @@ def write_junit(summary: dict[str, Any], outcomes: list[dict[str, Any]], path: P
     return path
 
 
+def _pinned(summary: dict[str, Any], key: str) -> str:
+    """The profile's pinned rig or vehicle file and its hash, or that each check flies its own."""
+    if not summary.get(key):
+        return "each check's scenario"
+    return f"{summary[key]} sha256 {summary.get(key + '_sha256')}"
+
+
 def write_html(summary: dict[str, Any], outcomes: list[dict[str, Any]], path: Path) -> Path:
     e = html.escape
     verdict = summary["verdict"]
@@ -50,6 +58,7 @@ def write_html(summary: dict[str, Any], outcomes: list[dict[str, Any]], path: Pa
              f"({summary['stack_version']['source']})"), ("stack command", summary.get("stack_command") or "default"),
             ("weights", f"{summary.get('weights')} sha256 {summary.get('weights_sha256')}"),
             ("config", f"{summary.get('config')} sha256 {summary.get('config_sha256')}"),
+            ("rig", _pinned(summary, "rig")), ("vehicle", _pinned(summary, "vehicle")),
             ("harness version", summary["harness_version"]), ("started (UTC)", summary["started_utc"]),
             ("wall time", f"{summary['wall_time_s']} s")]
     rows = []

@@ -146,6 +146,35 @@ def test_acceptance_profile_pins_the_rig_and_vehicle(tmp_path: Path) -> None:
         load_profile(prof_file)
 
 
+def test_acceptance_run_records_the_pinned_drone(tmp_path: Path) -> None:
+    import hashlib
+    import json
+    import xml.etree.ElementTree as ET
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent / "campaign"))
+    from kinematic import kinematic_fly
+
+    from hil.acceptance import run_acceptance
+
+    (tmp_path / "my_rig.yaml").write_text(KALIBR.read_text())
+    prof_file = tmp_path / "p.yaml"
+    prof_file.write_text(yaml.safe_dump({"name": "mine", "rig": "my_rig.yaml", "checks": [
+        {"name": "hover", "scenario": "hover", "thresholds": {"goal_within_s": 20}}]}))
+    res = run_acceptance(load_profile(prof_file), out_dir=tmp_path / "run", workers=1, fly_fn=kinematic_fly,
+                         write_flight_reports=False)
+    s = json.loads((tmp_path / "run" / "acceptance.json").read_text())
+    assert s["rig"] == str((tmp_path / "my_rig.yaml").resolve()) and s["vehicle"] is None
+    assert s["rig_sha256"] == hashlib.sha256((tmp_path / "my_rig.yaml").read_bytes()).hexdigest()
+    flown = json.loads((tmp_path / "run" / "flights" / "hover" / "seed0" / "scenario.json").read_text())
+    assert flown["rig"]["file"] == s["rig"]
+    suite = ET.parse(tmp_path / "run" / "junit.xml").getroot().find("testsuite")
+    assert suite is not None
+    props = {p.get("name"): p.get("value") for p in suite.iter("property")}
+    assert props["rig_sha256"] == s["rig_sha256"]
+    assert f"{s['rig']} sha256 {s['rig_sha256']}" in (tmp_path / "run" / "report.html").read_text()
+    assert res.summary["rig"] == s["rig"]
+
+
 def test_import_calibration_writes_what_the_stack_flies(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "rig.yaml"
     assert main(["import-calibration", str(KALIBR), "--out", str(out), "--width", "320", "--height", "240"]) == 0
