@@ -48,7 +48,10 @@ RIG_VARIANT_PREFIX = "rig_"
 
 def rig_variants(specs: Sequence[str]) -> dict[str, dict[str, Any]]:
     """Variant name -> scenario ``rig`` block of each ``--rig-variant PRESET|FILE``."""
+    from hil.errors import ScenarioError
     from hil.scenario import rig_block
+    from vehicle.calibration_io import load_rig_file
+    from vehicle.errors import ConfigError
 
     out: dict[str, dict[str, Any]] = {}
     for spec in specs:
@@ -56,6 +59,11 @@ def rig_variants(specs: Sequence[str]) -> dict[str, dict[str, Any]]:
         if name in out:
             raise CampaignError(f"--rig-variant {spec}: a second variant named {name}")
         out[name] = rig_block(spec)
+        if "file" in out[name]:  # read it now, not after the fields are drawn
+            try:
+                load_rig_file(out[name]["file"])
+            except ConfigError as exc:
+                raise ScenarioError(f"--rig-variant {spec}: {exc}") from exc
     return out
 
 

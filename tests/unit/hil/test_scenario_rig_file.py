@@ -106,6 +106,8 @@ def test_rig_variants_fly_the_same_fields_on_their_rigs(tmp_path: Path) -> None:
     assert all(len(v) == 1 for v in by_index.values())  # every variant flies field i
     with pytest.raises(Exception, match="a second variant named rig_flight"):
         rig_variants(["flight", "flight"])
+    with pytest.raises(ScenarioError, match=re.escape(f"--rig-variant {tmp_path / 'x.yaml'}: rig file")):
+        rig_variants([str(tmp_path / "x.yaml")])
     assert variant_scenario(base, "rig_forward", rigs).rig.preset == "forward"
 
 
