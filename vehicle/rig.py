@@ -95,7 +95,7 @@ class RigConfig(StrictModel):
     height: int | None = Field(default=None, ge=16, le=4096)
     mount_position_flu_m: tuple[float, float, float] | None = None
     pitch_deg: float | None = None
-    near_m: float = Field(default=0.05, gt=0)
+    near_m: float = Field(default=0.05, gt=0)  # clip planes of a file rig (a preset has its own)
     far_m: float = Field(default=60.0, gt=0)
 
     def resolve(self) -> tuple[RigPreset, int, int]:
