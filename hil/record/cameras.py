@@ -11,12 +11,11 @@
   a colour network sees of a grey scene.
 - Storage: whatever rosbags reads (rosbag2 sqlite3 and MCAP), through ``AnyReader``.
 - Calibration: each camera's sensor_msgs/CameraInfo (``<image topic's folder>/camera_info``
-  unless named) gives the intrinsics; ``/tf_static`` gives the camera-to-camera transform.
-  The body frame is placed between the cameras: origin at the midpoint of the optical
-  centres, forward along the bisector of the two optical axes, down along the left
-  camera's image-down axis made orthogonal to forward. This is the rig convention of
-  ``vehicle.rig`` (cameras yawed symmetrically outward); a bag whose cameras are mounted
-  otherwise needs ``--calibration``.
+  unless named) gives the intrinsics and lens (plumb_bob or equidistant); ``/tf_static``
+  gives the camera-to-camera transform. The pair is placed in the body frame as
+  ``vehicle.calibration_io.place_pair`` places a Kalibr or ROS pair: the mean optical axis
+  along body +x, the baseline level, the midpoint of the optical centres at the body origin.
+  A bag whose cameras are mounted otherwise (tilted, off-centre) needs ``--calibration``.
 """
 
 from __future__ import annotations
@@ -247,49 +246,42 @@ def rig_from_camera_info(
     info: Mapping[str, Any], t_left_right: NDArray[np.float64], name: str = "bag"
 ) -> dict[str, Any]:
     """A rig calibration dict (the file format the stack reads) from the two CameraInfo
-    messages and the pose of the right optical frame in the left one (see the module
-    docstring for where the body frame is put)."""
+    messages and the pose of the right optical frame in the left one; the pair is placed in
+    the body as ``vehicle.calibration_io`` places a Kalibr or ROS pair (see the module
+    docstring), its midpoint at the body origin."""
+    from vehicle.calibration_io import fov_deg, place_pair
+    from vehicle.errors import ConfigError
+    from vehicle.lens import N_COEFFS
+    from vehicle.rig import CameraCalibration, RigCalibration
+
     left, right = info["left"], info["right"]
     w, h = int(left.width), int(left.height)
     if (int(right.width), int(right.height)) != (w, h):
         raise RecordError(
             f"CameraInfo: left is {w}x{h}, right {int(right.width)}x{int(right.height)}; the stack needs one size"
         )
-    r_lr, t_lr = t_left_right[:3, :3], t_left_right[:3, 3]
-    z_l, z_r = np.array([0.0, 0.0, 1.0]), r_lr @ np.array([0.0, 0.0, 1.0])
-    fwd = z_l + z_r
-    if np.linalg.norm(fwd) < 1e-6:
-        raise RecordError("/tf_static: the two cameras look in opposite directions")
-    fwd /= np.linalg.norm(fwd)
-    down = np.array([0.0, 1.0, 0.0]) - fwd * fwd[1]
-    down /= np.linalg.norm(down)
-    left_ax = np.cross(-down, fwd)  # FLU: y = z × x with z = up
-    # rows: body axes expressed in the left optical frame -> R_body_leftopt = rows
-    r_body_l = np.stack([fwd, left_ax, -down])
-    centre_l = 0.5 * t_lr  # midpoint of the optical centres, in the left frame
-    t_body_l = np.eye(4)
-    t_body_l[:3, :3] = r_body_l
-    t_body_l[:3, 3] = -r_body_l @ centre_l
-    t_body_r = t_body_l @ t_left_right
-    cams: dict[str, Any] = {}
-    for cam, msg, t_bc in (("left", left, t_body_l), ("right", right, t_body_r)):
+    r_lr, c_r = t_left_right[:3, :3], t_left_right[:3, 3]
+    try:
+        t_bl, t_br = place_pair(r_lr.T, -r_lr.T @ c_r, (0.0, 0.0, 0.0), 0.0)
+    except ConfigError as err:
+        raise RecordError(f"/tf_static: {err}") from err
+    cams = {}
+    for cam, msg, t_bc in (("left", left, t_bl), ("right", right, t_br)):
         k = np.asarray(msg.k, dtype=float).reshape(3, 3)
         if not (k[0, 0] > 0 and k[1, 1] > 0):
             raise RecordError(f"CameraInfo of the {cam} camera: K has no focal length ({k.ravel().tolist()})")
-        d = [float(x) for x in np.asarray(msg.d, dtype=float).ravel()][:5]
+        d = np.asarray(msg.d, dtype=float).ravel()
         model = str(msg.distortion_model or "plumb_bob")
-        if model not in ("plumb_bob", "rational_polynomial", "") and any(d):
-            raise RecordError(f"CameraInfo of the {cam} camera: distortion model '{model}' (plumb_bob expected)")
-        d += [0.0] * (5 - len(d))
-        cams[cam] = {
-            "camera_matrix": {"rows": 3, "cols": 3, "data": [float(x) for x in k.ravel()]},
-            "distortion_model": "plumb_bob",
-            "distortion_coefficients": {"rows": 1, "cols": 5, "data": d},
-            "hfov_deg": math.degrees(2 * math.atan(w / (2 * k[0, 0]))),
-            "vfov_deg": math.degrees(2 * math.atan(h / (2 * k[1, 1]))),
-            "T_body_camera": {"rows": 4, "cols": 4, "data": [float(x) for x in t_bc.ravel()]},
-        }
-    return {"rig_name": name, "depth_kind": "z", "image_width": w, "image_height": h, "cameras": cams}
+        if model == "rational_polynomial" and not d[5:].any():
+            model = "plumb_bob"  # the rational terms are zero: the same lens
+        if model not in N_COEFFS:
+            raise RecordError(f"CameraInfo of the {cam} camera: distortion model '{model}' "
+                              f"(expected one of {sorted(N_COEFFS)})")
+        n = N_COEFFS[model]
+        coeffs = np.concatenate([d, np.zeros(max(0, n - d.size))])[:n]
+        hf, vf = fov_deg(k, model, coeffs, w, h)
+        cams[cam] = CameraCalibration(k, coeffs, hf, vf, t_bc, model)
+    return RigCalibration(name, w, h, cams).to_dict()
 
 
 # ----------------------------------------------------------------------------- reading

@@ -179,3 +179,15 @@ def test_camera_only_bag_has_no_setpoints_of_its_own(tmp_path: Path):
     bag = write_camera_bag(tmp_path / "b", n=2)
     rec = load_record(bag)
     assert len(rec.commands) == 0 and len(rec.t_ns) == 0
+
+
+def test_an_unknown_lens_model_is_named():
+    from hil.record.cameras import rig_from_camera_info
+
+    bad = camera_info(0, "l", 160, 120, 82.0)
+    bad = type(bad)(**{**{f: getattr(bad, f) for f in bad.__dataclass_fields__ if f != "__msgtype__"},
+                       "distortion_model": "kannala_brandt_9"})
+    t_lr = static_transform(list(tf_left_right(0, "l", "r", 15.0, 0.12).transforms), "l", "r")
+    assert t_lr is not None
+    with pytest.raises(RecordError, match="left camera: distortion model 'kannala_brandt_9'"):
+        rig_from_camera_info({"left": bad, "right": camera_info(0, "r", 160, 120, 82.0)}, t_lr)
