@@ -224,7 +224,8 @@ class SeenFiles:
 
 
 def write_seen(record: FlightRecord, bag: Path, out: Path) -> SeenFiles:
-    """The strips and the scrubber tiles of a flight whose bag has camera images."""
+    """The strips and the scrubber tiles of a flight whose bag has camera images, into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
     caps_ns = [int(t) for t in record.frames.capture_ns]
     marks = moments(record)
     strip_want = {m.key: strip_times(caps_ns, m.t_ns) for m in marks}
