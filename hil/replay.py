@@ -386,6 +386,109 @@ def plot_commands(series: dict[str, Any], path: Path) -> Path:
     return path
 
 
+@dataclass
+class _Fed:
+    """How the stack took the frames: answers, the first answered index, errors."""
+
+    answered: int = 0
+    first_answered: int | None = None
+    no_setpoint: int = 0
+    error: str | None = None
+    landed_early: bool = False  # the stack finished its mission (exit 0) before the bag ended
+
+
+def _make_peer(src: _Source, stack_port: int) -> PlaybackAutopilot:
+    """The flight's tlog when there is one; else the recorded estimate; else hovering."""
+    rec = src.record
+    tlog = src.bag_dir.parent / "flight.tlog"
+    if len(rec.t_ns) or (src.harness_bag and tlog.exists()):
+        packets = autopilot_packets(tlog) if src.harness_bag and tlog.exists() else None
+        return PlaybackAutopilot(stack_port, rec.t_ns, rec.est_position_ned, rec.est_velocity_ned,
+                                 rec.est_yaw_ned_rad, tlog=packets)
+    z = np.zeros((0, 3))
+    return PlaybackAutopilot(stack_port, np.zeros(0, dtype=np.int64), z, z, np.zeros(0), hover=True)
+
+
+def _stack_argv(src: _Source, stack_command: str | None, stack_port: int, camera_url: str, mono: str) -> list[str]:
+    """The stack's command line: the flight's goal and mission flags (a camera bag: a goal 10 km
+    ahead, so the stack keeps flying)."""
+    from vehicle import frames as fr
+
+    summary = src.record.summary
+    start = np.asarray(summary.get("start_enu") or [0.0, 0.0, 0.0], dtype=float)
+    goal = np.asarray(summary.get("goal_enu") or [0.0, 0.0, 0.0], dtype=float)
+    goal_ned = fr.enu_to_ned(goal - start) if src.harness_bag else np.array([1e4, 0.0, 0.0])
+    flown = _recorded_flags(summary)
+    return stack_argv(
+        shlex.split(stack_command) if stack_command else default_stack_command(),
+        mavlink_port=stack_port, camera_url=camera_url, calibration=str(src.calibration),
+        goal_ned=[float(x) for x in goal_ned], mono=mono, seed=int(summary.get("seed", 0)),
+        altitude_m=float(flown["--altitude"]) if "--altitude" in flown else None,
+        config=flown.get("--config"), baseline=flown.get("--baseline"),
+    )
+
+
+def _feed(src: _Source, peer: PlaybackAutopilot, server: FrameServer, stack: ManagedProcess, mono: str,
+          frame_timeout_s: float) -> _Fed:
+    """Every frame set to the stack, one at a time, each after the telemetry up to its time."""
+    fed = _Fed()
+    try:
+        stack.start()
+        server.wait_for_client(90.0, alive=stack.alive)
+        for i, (seq, cap, rgb, dep) in enumerate(src.frames):
+            peer.stream_until(cap)
+            imgs = [Image(c, ENC_RGB8, a) for c, a in sorted(rgb.items())]
+            if mono == "oracle":
+                imgs += [Image(c, ENC_DEPTH32F, a) for c, a in sorted(dep.items())]
+            server.send_frame_set(seq, cap, imgs)
+            ack = server.wait_ack(frame_timeout_s, service=peer.service, alive=stack.alive)
+            if not ack.answered:
+                continue
+            fed.answered += 1
+            fed.first_answered = i if fed.first_answered is None else fed.first_answered
+            if not wait_for_setpoint(cap // 1_000_000, peer.has_setpoint, peer.service, wake=[peer.sock]):
+                fed.no_setpoint += 1
+    except (FrameTransportError, LockstepTimeout) as exc:
+        fed.error = str(exc)
+    finally:
+        server.send_end()
+        stack.wait(2.0)
+        stack.stop(3.0)
+        server.close()
+        peer.close()
+    if fed.error is not None and stack.returncode == 0:
+        fed.error, fed.landed_early = None, True
+    return fed
+
+
+@dataclass(frozen=True)
+class _Verdict:
+    share: float
+    basis: str
+    reasons: list[str]
+
+
+def _judge(src: _Source, fed: _Fed, cmp: Any, min_answered: float, stack: ManagedProcess, log: Path) -> _Verdict:
+    """Why the replay fails, if it does: an error, too few answers, setpoints off the recorded ones."""
+    frames, has_recorded = src.frames, len(src.record.commands) > 0
+    if has_recorded:  # the flight answered these frames; the rest (climb, landing) it skipped by design
+        expected, got, basis = cmp.matched + cmp.missing, cmp.matched, "the frame sets the flight answered"
+    else:  # before its first answer the stack arms and climbs: it answers nothing there by design
+        expected = len(frames) - (fed.first_answered or 0)
+        got, basis = fed.answered, "the frame sets from its first answer on"
+    share = got / expected if expected else 0.0
+    reasons = [] if fed.error is None else [fed.error]
+    if share < min_answered and not fed.landed_early:
+        reasons.append(
+            f"the stack answered {got} of {basis} ({expected}; {100 * share:.0f} %; {len(frames)} in the bag), "
+            f"fewer than the {100 * min_answered:.0f} % required (its last phase: {_last_phase(log) or 'unknown'}; "
+            f"exit code {stack.returncode}; see {log})"
+        )
+    if has_recorded and not cmp.within(velocity_tol_mps=VELOCITY_TOL_MPS, yaw_tol_rad=math.radians(YAW_TOL_DEG)):
+        reasons.append(f"setpoints differ from the recorded ones: {cmp.describe()}")
+    return _Verdict(share, basis, reasons)
+
+
 def run_replay(
     bag: Path,
     *,
@@ -401,7 +504,6 @@ def run_replay(
     """Replay ``bag`` through the stack; 0 when the stack answered at least ``min_answered``
     of the frame sets and every recorded setpoint came back within tolerance."""
     from hil.record import compare_commands
-    from vehicle import frames as fr
 
     bag = Path(bag)
     if not bag.exists():
@@ -414,88 +516,19 @@ def run_replay(
     rec, frames = src.record, src.frames
     if not frames:
         raise RecordError(f"{src.bag_dir}: the bag has no camera frames")
-    summary = rec.summary
     has_depth = any(dep for _s, _c, _r, dep in frames)
     eff_mono = mono or ("oracle" if has_depth else "cnn")
     if eff_mono == "oracle" and not has_depth:
         raise RecordError(f"{src.bag_dir}: --mono oracle needs depth images in the bag (record with record_depth)")
-    start = np.asarray(summary.get("start_enu") or [0.0, 0.0, 0.0], dtype=float)
-    goal = np.asarray(summary.get("goal_enu") or [0.0, 0.0, 0.0], dtype=float)
-    goal_ned = fr.enu_to_ned(goal - start)
-    if not src.harness_bag:
-        goal_ned = np.array([1e4, 0.0, 0.0])  # no mission in a camera bag: a goal far ahead keeps the stack flying
     stack_port = free_udp_port()
-    tlog = src.bag_dir.parent / "flight.tlog"
-    if src.harness_bag and tlog.exists():
-        peer = PlaybackAutopilot(stack_port, rec.t_ns, rec.est_position_ned, rec.est_velocity_ned, rec.est_yaw_ned_rad,
-                                 tlog=autopilot_packets(tlog))
-    elif len(rec.t_ns):
-        peer = PlaybackAutopilot(stack_port, rec.t_ns, rec.est_position_ned, rec.est_velocity_ned, rec.est_yaw_ned_rad)
-    else:
-        z = np.zeros((0, 3))
-        peer = PlaybackAutopilot(stack_port, np.zeros(0, dtype=np.int64), z, z, np.zeros(0), hover=True)
+    peer = _make_peer(src, stack_port)
     server = FrameServer()
-    flown = _recorded_flags(summary)
-    argv = stack_argv(
-        shlex.split(stack_command) if stack_command else default_stack_command(),
-        mavlink_port=stack_port, camera_url=server.url, calibration=str(src.calibration),
-        goal_ned=[float(x) for x in goal_ned], mono=eff_mono, seed=int(summary.get("seed", 0)),
-        altitude_m=float(flown["--altitude"]) if "--altitude" in flown else None,
-        config=flown.get("--config"), baseline=flown.get("--baseline"),
-    )
+    argv = _stack_argv(src, stack_command, stack_port, server.url, eff_mono)
     stack = ManagedProcess(argv, out_dir / "stack.log", name="stack")
-    answered = 0
-    first_answered: int | None = None  # index of the first frame set the stack answered
-    no_setpoint = 0
-    error: str | None = None
-    try:
-        stack.start()
-        server.wait_for_client(90.0, alive=stack.alive)
-        for i, (seq, cap, rgb, dep) in enumerate(frames):
-            peer.stream_until(cap)
-            imgs = [Image(c, ENC_RGB8, a) for c, a in sorted(rgb.items())]
-            if eff_mono == "oracle":
-                imgs += [Image(c, ENC_DEPTH32F, a) for c, a in sorted(dep.items())]
-            server.send_frame_set(seq, cap, imgs)
-            ack = server.wait_ack(frame_timeout_s, service=peer.service, alive=stack.alive)
-            answered += int(ack.answered)
-            if ack.answered and first_answered is None:
-                first_answered = i
-            if ack.answered and not wait_for_setpoint(cap // 1_000_000, peer.has_setpoint, peer.service,
-                                                         wake=[peer.sock]):
-                no_setpoint += 1
-    except (FrameTransportError, LockstepTimeout) as exc:
-        error = str(exc)
-    finally:
-        server.send_end()
-        stack.wait(2.0)
-        stack.stop(3.0)
-        server.close()
-        peer.close()
-    landed_early = error is not None and stack.returncode == 0
-    if landed_early:
-        error = None  # the stack finished its mission (landed) before the bag ended
+    fed = _feed(src, peer, server, stack, eff_mono, frame_timeout_s)
     cmp = compare_commands(rec.commands, _command_track(peer.commands))
+    v = _judge(src, fed, cmp, min_answered, stack, out_dir / "stack.log")
     has_recorded = len(rec.commands) > 0
-    if has_recorded:  # the flight answered these frames; the rest (climb, landing) it skipped by design
-        expected, got, basis = cmp.matched + cmp.missing, cmp.matched, "the frame sets the flight answered"
-    else:  # before its first answer the stack arms and climbs: it answers nothing there by design
-        expected = len(frames) - (first_answered if first_answered is not None else 0)
-        got, basis = answered, "the frame sets from its first answer on"
-    share = got / expected if expected else 0.0
-    reasons: list[str] = []
-    if error is not None:
-        reasons.append(error)
-    if share < min_answered and not landed_early:
-        phase = _last_phase(out_dir / "stack.log")
-        reasons.append(
-            f"the stack answered {got} of {basis} ({expected}; {100 * share:.0f} %; {len(frames)} in the bag), "
-            f"fewer than the {100 * min_answered:.0f} % required (its last phase: {phase or 'unknown'}; "
-            f"exit code {stack.returncode}; see {out_dir / 'stack.log'})"
-        )
-    if has_recorded and not cmp.within(velocity_tol_mps=VELOCITY_TOL_MPS, yaw_tol_rad=math.radians(YAW_TOL_DEG)):
-        reasons.append(f"setpoints differ from the recorded ones: {cmp.describe()}")
-    ok = not reasons
     series = _series(src, peer.commands, peer.values)
     result = {
         "bag": str(src.bag_dir),
@@ -504,13 +537,13 @@ def run_replay(
         "calibration": str(src.calibration),
         "time_offset_ns": src.time_offset_ns,
         "frames": len(frames),
-        "answered": answered,
-        "first_answered_frame": first_answered,
-        "answered_share": share,
-        "answered_share_of": basis,
-        "answered_share_of_bag": answered / len(frames),
+        "answered": fed.answered,
+        "first_answered_frame": fed.first_answered,
+        "answered_share": v.share,
+        "answered_share_of": v.basis,
+        "answered_share_of_bag": fed.answered / len(frames),
         "min_answered": min_answered,
-        "answered_without_setpoint": no_setpoint,
+        "answered_without_setpoint": fed.no_setpoint,
         "mono": eff_mono,
         "recorded_setpoints": int(len(rec.commands)),
         "comparison": cmp.describe() if has_recorded else "no recorded setpoints: the stack's commands are reported",
@@ -523,19 +556,19 @@ def run_replay(
         "tolerance": {"velocity_mps": VELOCITY_TOL_MPS, "yaw_deg": YAW_TOL_DEG},
         "commands": series,
         "stack_exit_code": stack.returncode,
-        "error": error,
-        "reasons": reasons,
-        "passed": ok,
+        "error": fed.error,
+        "reasons": v.reasons,
+        "passed": not v.reasons,
     }
     (out_dir / "replay.json").write_text(json.dumps(result, indent=2))
     plot_commands(series, out_dir / "commands.png")
     if not quiet:
         print(f"replayed {len(frames)} frame sets from {src.bag_dir} ({eff_mono} depth); "
-              f"the stack answered {answered} ({100 * answered / len(frames):.0f} % of the bag, "
-              f"{100 * share:.0f} % of {basis})")
+              f"the stack answered {fed.answered} ({100 * fed.answered / len(frames):.0f} % of the bag, "
+              f"{100 * v.share:.0f} % of {v.basis})")
         print(cmp.describe() if has_recorded else f"no recorded setpoints; the stack's {len(peer.commands)} "
               f"commands: {out_dir / 'commands.png'}")
-        for r in reasons:
+        for r in v.reasons:
             print(f"why: {r}")
-        print(("PASS" if ok else "FAIL") + f": {out_dir / 'replay.json'}")
-    return 0 if ok else 1
+        print(("PASS" if not v.reasons else "FAIL") + f": {out_dir / 'replay.json'}")
+    return 0 if not v.reasons else 1

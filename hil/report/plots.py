@@ -162,35 +162,41 @@ class MapLimits:
     ymax: float
 
 
-def trajectory_map(record: FlightRecord, world: Any, path: Path) -> MapLimits:
-    """Top-down trajectory (ENU metres): truth, estimate, obstacles, start/goal, collisions;
-    returns the axes' final limits.
+def _estimate_enu(record: FlightRecord, world: Any) -> np.ndarray:
+    """The estimate in the world: the autopilot's local frame placed at its recorded origin,
+    else at the start (where the autopilot initialises in our runs)."""
+    origin = record.est_origin_enu
+    if origin is None:
+        origin = world_start_goal(world, record.summary)[0]
+    return record.est_position_enu(origin if origin is not None else np.zeros(3))
 
-    The map always holds the whole path (see :func:`trajectory_limits`); the legend sits
-    outside it, on the right. The axes are placed at :data:`TRAJECTORY_AXES` with equal
-    scale on x and y (the limits are widened on one axis to keep it)."""
-    origin0 = record.est_origin_enu
-    if origin0 is None:
-        origin0 = world_start_goal(world, record.summary)[0]
+
+def _map_points(record: FlightRecord, world: Any) -> list[np.ndarray]:
+    """Everything the map must show (ENU x, y): truth, estimate, start and goal, collisions."""
     pts: list[np.ndarray] = [record.truth_position_enu[:, :2]] if len(record.truth_position_enu) else []
     if len(record.est_position_ned):
-        pts.append(record.est_position_enu(origin0 if origin0 is not None else np.zeros(3))[:, :2])
+        pts.append(_estimate_enu(record, world)[:, :2])
     sg = [v for v in world_start_goal(world, record.summary) if v is not None]
     if sg:
         pts.append(np.array([v[:2] for v in sg]))
     if record.collisions:
         pts.append(np.array([c.position_enu[:2] for c in record.collisions]))
-    lim = trajectory_limits(world, pts)
-    width_in = 11.0
-    ax_w, ax_h = TRAJECTORY_AXES[2], TRAJECTORY_AXES[3]
+    return pts
+
+
+def _map_figure(lim: tuple[float, float, float, float] | None) -> tuple[Figure, Axes]:
+    """An 11 in wide figure whose axes (at TRAJECTORY_AXES) have about the map's aspect."""
+    width_in, (ax_w, ax_h) = 11.0, TRAJECTORY_AXES[2:]
+    height_in = 7.0
     if lim is not None:
         aspect = (lim[3] - lim[2]) / max(lim[1] - lim[0], 1e-6)
         height_in = min(max(width_in * ax_w * aspect / ax_h, 4.0), 10.0)
-    else:
-        height_in = 7.0
     fig = Figure(figsize=(width_in, height_in))
-    ax = fig.add_axes(TRAJECTORY_AXES)
-    summary = record.summary
+    return fig, fig.add_axes(TRAJECTORY_AXES)
+
+
+def _draw_world(ax: Axes, record: FlightRecord, world: Any) -> list[Any]:
+    """Obstacles, with their legend entries."""
     p = record.truth_position_enu
     altitude = getattr(world, "flight_altitude_m", None) if world is not None else None
     if altitude is None and len(p):
@@ -202,24 +208,26 @@ def trajectory_map(record: FlightRecord, world: Any, path: Path) -> MapLimits:
                              label=f"obstacle above/below {altitude:.1f} m"))
     if moving:
         handles.append(Line2D([], [], ls=":", color=C_OBST, label="moving obstacle (t=0, path)"))
+    return handles
+
+
+def _draw_flight(ax: Axes, record: FlightRecord, world: Any) -> list[Any]:
+    """Truth and estimate, start, goal and collisions, with their legend entries."""
+    handles: list[Any] = []
+    p = record.truth_position_enu
     if len(p):
         ax.plot(p[:, 0], p[:, 1], "-", color=C_TRUTH, lw=2.0, zorder=4)
         handles.append(Line2D([], [], color=C_TRUTH, lw=2.0, label="trajectory (truth)"))
-        # The estimate is in the autopilot's local frame: placed at its recorded origin, else at
-        # the start (where the autopilot initialises in our runs).
-        origin = record.est_origin_enu
-        if origin is None:
-            origin = world_start_goal(world, summary)[0]
-        e = record.est_position_enu(origin if origin is not None else np.zeros(3))
+        e = _estimate_enu(record, world)
         ax.plot(e[:, 0], e[:, 1], "--", color=C_EST, lw=1.2, zorder=5)
         handles.append(Line2D([], [], color=C_EST, ls="--", lw=1.2, label="estimate (autopilot)"))
-    start, goal = world_start_goal(world, summary)
+    start, goal = world_start_goal(world, record.summary)
     if start is not None:
         ax.plot(start[0], start[1], "o", ms=10, mfc="white", mec="black", mew=2, zorder=6)
         handles.append(Line2D([], [], marker="o", ls="", ms=9, mfc="white", mec="black", mew=2, label="start"))
     if goal is not None:
         ax.plot(goal[0], goal[1], "*", ms=18, color="#bf8700", mec="black", zorder=6)
-        r = float(summary.get("goal_radius_m") or 0.0)
+        r = float(record.summary.get("goal_radius_m") or 0.0)
         if r > 0:
             ax.add_patch(Circle((goal[0], goal[1]), r, fill=False, ec="#bf8700", ls="--", zorder=6))
         handles.append(Line2D([], [], marker="*", ls="", ms=14, color="#bf8700", mec="black", label="goal"))
@@ -228,6 +236,19 @@ def trajectory_map(record: FlightRecord, world: Any, path: Path) -> MapLimits:
         ax.plot(c[:, 0], c[:, 1], "X", ms=12, color=C_COLL, mec="black", zorder=7)
         handles.append(Line2D([], [], marker="X", ls="", ms=11, color=C_COLL, mec="black",
                               label=f"collision ({len(record.collisions)})"))
+    return handles
+
+
+def trajectory_map(record: FlightRecord, world: Any, path: Path) -> MapLimits:
+    """Top-down trajectory (ENU metres): truth, estimate, obstacles, start/goal, collisions;
+    returns the axes' final limits.
+
+    The map always holds the whole path (see :func:`trajectory_limits`); the legend sits
+    outside it, on the right. The axes are placed at :data:`TRAJECTORY_AXES` with equal
+    scale on x and y (the limits are widened on one axis to keep it)."""
+    lim = trajectory_limits(world, _map_points(record, world))
+    fig, ax = _map_figure(lim)
+    handles = _draw_world(ax, record, world) + _draw_flight(ax, record, world)
     if lim is not None:
         ax.set_xlim(lim[0], lim[1])
         ax.set_ylim(lim[2], lim[3])
@@ -235,13 +256,15 @@ def trajectory_map(record: FlightRecord, world: Any, path: Path) -> MapLimits:
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("east x [m]")
     ax.set_ylabel("north y [m]")
+    summary = record.summary
     title = "Top-down trajectory"
     if summary.get("scenario"):
         title += f" — {summary['scenario']}" + (f" (seed {summary['seed']})" if "seed" in summary else "")
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
-    fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(TRAJECTORY_AXES[0] + ax_w + 0.02,
-               TRAJECTORY_AXES[1] + ax_h), fontsize=8, framealpha=0.9, borderaxespad=0.0)
+    left, bottom, ax_w, ax_h = TRAJECTORY_AXES
+    fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(left + ax_w + 0.02, bottom + ax_h),
+               fontsize=8, framealpha=0.9, borderaxespad=0.0)
     _save(fig, path)
     x0, x1 = ax.get_xlim()
     y0, y1 = ax.get_ylim()
