@@ -71,7 +71,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         topics = camera_topics(left=args.left_topic, right=args.right_topic, topics_file=args.topics)
         return run_replay(
             Path(args.bag), out=args.out, stack_command=args.stack_command, mono=args.mono,
-            calibration=args.calibration, topics=topics, min_answered=args.min_answered,
+            calibration=args.calibration, topics=topics, min_answered=args.min_answered, report=args.report,
         )
     except RecordError as exc:  # the bag or the topics file is not what we can read
         print(f"hil replay: {exc}", file=sys.stderr)
@@ -164,6 +164,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="YAML with left, right (optional left_depth, right_depth, left_info, right_info)")
     rp.add_argument("--min-answered", type=_share, default=0.9, metavar="SHARE",
                     help="fail when the stack answered fewer than this share of the frame sets (default 0.9)")
+    rp.add_argument("--report", action="store_true",
+                    help="also record the replay (cameras, the stack's view and values) into OUT/bag and write "
+                    "OUT/index.html: what the stack saw, with a time scrubber")
     rp.set_defaults(func=_cmd_replay)
 
     from hil.autopilot import serve

@@ -429,8 +429,9 @@ def _stack_argv(src: _Source, stack_command: str | None, stack_port: int, camera
 
 
 def _feed(src: _Source, peer: PlaybackAutopilot, server: FrameServer, stack: ManagedProcess, mono: str,
-          frame_timeout_s: float) -> _Fed:
-    """Every frame set to the stack, one at a time, each after the telemetry up to its time."""
+          frame_timeout_s: float, recorder: Any = None) -> _Fed:
+    """Every frame set to the stack, one at a time, each after the telemetry up to its time
+    (and into ``recorder``, a FlightRecorder, when given)."""
     fed = _Fed()
     try:
         stack.start()
@@ -441,6 +442,8 @@ def _feed(src: _Source, peer: PlaybackAutopilot, server: FrameServer, stack: Man
             if mono == "oracle":
                 imgs += [Image(c, ENC_DEPTH32F, a) for c, a in sorted(dep.items())]
             server.send_frame_set(seq, cap, imgs)
+            if recorder is not None:
+                recorder.add_images(cap, seq, left_rgb=rgb.get(0), right_rgb=rgb.get(1))
             ack = server.wait_ack(frame_timeout_s, service=peer.service, alive=stack.alive)
             if not ack.answered:
                 continue
@@ -459,6 +462,40 @@ def _feed(src: _Source, peer: PlaybackAutopilot, server: FrameServer, stack: Man
     if fed.error is not None and stack.returncode == 0:
         fed.error, fed.landed_early = None, True
     return fed
+
+
+def _start_report(out_dir: Path) -> Any:
+    """A FlightRecorder in ``out_dir`` for ``--report`` (an earlier replay's record there is replaced)."""
+    import shutil
+
+    from hil.record import FlightRecorder
+    from hil.record.record import BAG_DIR, SIDECAR
+
+    old = [out_dir / BAG_DIR, out_dir / SIDECAR]
+    if any(p.exists() for p in old):
+        if not (out_dir / "replay.json").exists():
+            raise RecordError(f"{out_dir} holds a record that is not a replay's; choose another --out")
+        shutil.rmtree(out_dir / BAG_DIR, ignore_errors=True)
+        (out_dir / SIDECAR).unlink(missing_ok=True)
+    return FlightRecorder(out_dir, images=True)
+
+
+def _finish_report(recorder: Any, peer: PlaybackAutopilot, src: _Source, out_dir: Path) -> None:
+    """The stack's commands and values into the record, then the report (index.html: the stack's
+    values over time, what it saw, the time scrubber)."""
+    from hil.report import write_report
+
+    for ms, m in peer.commands:
+        t = ms * 1_000_000
+        recorder.add_command(t, t, vx=float(m.vx), vy=float(m.vy), vz=float(m.vz), yaw_rad=float(m.yaw),
+                             yaw_rate_radps=float(m.yaw_rate), type_mask=int(m.type_mask),
+                             frame=int(m.coordinate_frame))
+    for name, series in sorted(peer.values.items()):
+        for t, v in series:
+            recorder.add_stack_value(t, name, v)
+    record = recorder.close({"scenario": f"replay of {src.bag_dir}", "replay_of": str(src.bag_dir),
+                             "time_offset_ns": src.time_offset_ns})
+    write_report(record, None, out_dir)
 
 
 @dataclass(frozen=True)
@@ -499,10 +536,14 @@ def run_replay(
     topics: CameraTopics | None = None,
     min_answered: float = MIN_ANSWERED,
     frame_timeout_s: float = 30.0,
+    report: bool = False,
     quiet: bool = False,
 ) -> int:
     """Replay ``bag`` through the stack; 0 when the stack answered at least ``min_answered``
-    of the frame sets and every recorded setpoint came back within tolerance."""
+    of the frame sets and every recorded setpoint came back within tolerance.
+
+    ``report``: also record the replay (cameras, the stack's view, values and commands) into
+    ``out/bag`` and write ``out/index.html`` with what the stack saw and the time scrubber."""
     from hil.record import compare_commands
 
     bag = Path(bag)
@@ -525,7 +566,10 @@ def run_replay(
     server = FrameServer()
     argv = _stack_argv(src, stack_command, stack_port, server.url, eff_mono)
     stack = ManagedProcess(argv, out_dir / "stack.log", name="stack")
-    fed = _feed(src, peer, server, stack, eff_mono, frame_timeout_s)
+    recorder = _start_report(out_dir) if report else None
+    if recorder is not None:
+        server.on_view = recorder.add_view
+    fed = _feed(src, peer, server, stack, eff_mono, frame_timeout_s, recorder)
     cmp = compare_commands(rec.commands, _command_track(peer.commands))
     v = _judge(src, fed, cmp, min_answered, stack, out_dir / "stack.log")
     has_recorded = len(rec.commands) > 0
@@ -562,6 +606,8 @@ def run_replay(
     }
     (out_dir / "replay.json").write_text(json.dumps(result, indent=2))
     plot_commands(series, out_dir / "commands.png")
+    if recorder is not None:
+        _finish_report(recorder, peer, src, out_dir)
     if not quiet:
         print(f"replayed {len(frames)} frame sets from {src.bag_dir} ({eff_mono} depth); "
               f"the stack answered {fed.answered} ({100 * fed.answered / len(frames):.0f} % of the bag, "

@@ -11,7 +11,9 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "unit" / "hil" / "record"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "unit" / "hil" / "report"))
 from hil_record_camera_bags import write_camera_bag  # noqa: E402
+from hil_report_browser import check_page_in_chromium, needs_chromium  # noqa: E402
 
 from hil.cli import main  # noqa: E402
 from hil.record.cameras import CameraTopics  # noqa: E402
@@ -111,3 +113,23 @@ def test_a_forest_flight_replays_bit_exact(hil_fly, tmp_path):
 def test_no_such_bag_is_bad_input(tmp_path, capsys):
     assert main(["replay", str(tmp_path / "nothing")]) == 2
     assert "no such bag" in capsys.readouterr().err
+
+
+@needs_chromium
+def test_replay_report_shows_what_the_stack_saw_of_a_real_bag(tmp_path):
+    import yaml
+
+    bag = write_camera_bag(tmp_path / "b", storage="mcap", compressed="jpeg", n=20,
+                           left_topic="/camera/left/image_raw", right_topic="/camera/right/image_raw")
+    out = tmp_path / "out"
+    assert run_replay(bag, out=out, report=True, quiet=True) == 0
+    assert run_replay(bag, out=out, report=True, quiet=True) == 0  # a second run replaces the first's record
+    info = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts = {t["topic_metadata"]["name"]: int(t["message_count"]) for t in info["topics_with_message_count"]}
+    answered = json.loads((out / "replay.json").read_text())["answered"]
+    assert counts["/camera/left/image_raw"] == 20
+    assert answered - 12 <= counts["/stack/view/left/depth"] <= answered  # each frame it flew on
+    assert counts["/stack/view/right/weights"] == counts["/stack/view/left/depth"]
+    assert len(list((out / "frames").glob("*.jpg"))) == 20
+    (tmp_path / "browser").mkdir()
+    check_page_in_chromium(out / "index.html", tmp_path / "browser")
