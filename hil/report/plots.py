@@ -202,7 +202,9 @@ def _draw_world(ax: Axes, record: FlightRecord, world: Any) -> list[Any]:
     if altitude is None and len(p):
         altitude = float(np.median(p[:, 2]))
     moving, off_level = _draw_obstacles(ax, world, record.t_ns[-1] if len(record.t_ns) else 0, altitude)
-    handles: list[Any] = [Patch(facecolor=C_OBST, edgecolor="#24292f", alpha=0.8, label="obstacle")]
+    handles: list[Any] = []
+    if world is not None and list(getattr(world, "obstacles", []) or []):
+        handles.append(Patch(facecolor=C_OBST, edgecolor="#24292f", alpha=0.8, label="obstacle"))
     if off_level:
         handles.append(Patch(facecolor=C_OBST, edgecolor="#24292f", alpha=0.3, hatch="///",
                              label=f"obstacle above/below {altitude:.1f} m"))
