@@ -1,4 +1,4 @@
-"""A real flight that collides (moving_obstacle seed 1: a walker hits the vehicle at 5.6 s):
+"""A real flight that collides (moving_obstacle, a walker hits the vehicle):
 the stack's view is in the bag as standard topics (and every topic the shipped Foxglove layout
 names is there), the collision strip and the scrubber are built from it, the trajectory holds
 the whole path, and the page opens in headless Chromium with no console errors and no network."""
@@ -20,6 +20,7 @@ from hil.report import write_report  # noqa: E402
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
+COLLIDING_SEEDS = (1, 3, 4, 5)
 LAYOUT = Path(__file__).resolve().parents[2] / "fixtures" / "foxglove" / "flight.json"
 
 
@@ -36,11 +37,17 @@ def flight(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped
     from hil.runner import FlightOptions, fly
     from hil.scenario import load_scenario
 
-    out = tmp_path_factory.mktemp("flight") / "moving"
-    res = fly(load_scenario("moving_obstacle"), FlightOptions(out_dir=out, seed=1, mono="oracle", duration_s=12.0,
-                                                               record_images=True))
-    assert res.summary["error"] is None and res.record is not None
-    assert res.summary["collision"], "moving_obstacle seed 1 no longer collides: choose a seed that does"
+    # walkers hit the vehicle in most fields (seed 1 at 5.6 s when written); the next seeds
+    # keep the test meaningful if a change of the stack avoids that one
+    for seed in COLLIDING_SEEDS:
+        out = tmp_path_factory.mktemp("flight") / f"moving{seed}"
+        res = fly(load_scenario("moving_obstacle"), FlightOptions(out_dir=out, seed=seed, mono="oracle",
+                                                                   duration_s=12.0, record_images=True))
+        assert res.summary["error"] is None and res.record is not None
+        if res.summary["collision"]:
+            break
+    else:
+        pytest.fail(f"no moving_obstacle flight of seeds {COLLIDING_SEEDS} collided: choose seeds that do")
     write_report(res.record, res.world, out)
     return res
 
