@@ -174,6 +174,14 @@ class CorridorConfig(_Strict):
     reaction_s: float = Field(default=0.3, ge=0.0, description="frame period + latency + control lag before braking")
     stop_margin_m: float = Field(default=0.6, ge=0.0, description="free distance kept when braking")
     stereo_max_m: float = Field(default=0.0, ge=0.0, description="stereo nearer than this and than refined depth wins (0: off)")
+    stereo_window_px: Literal[3, 5] = Field(default=5, description="neighbourhood (px) of the stereo median")
+    stereo_min_valid: float = Field(default=0.6, ge=0.0, le=1.0, description="share of valid matches it needs")
+    stereo_confirm_m: float = Field(
+        default=0.3, ge=0.0, description="a stereo point counts when last frame's had one this near (NED)"
+    )
+    stereo_min_elevation_deg: float = Field(
+        default=-3.0, ge=-90.0, le=90.0, description="stereo counts on rays at or above this elevation (level frame)"
+    )
     memory_s: float = Field(default=1.5, ge=0.0, description="remembered points (blind sides only)")
     memory_near_m: float = Field(default=0.3, ge=0.0, description="remembered points nearer are kept even in view")
 

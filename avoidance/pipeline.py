@@ -44,6 +44,7 @@ from avoidance.superpixels import Superpixels
 log = logging.getLogger("avoidance")
 
 F32 = NDArray[np.float32]
+F64 = NDArray[np.float64]
 U8 = NDArray[np.uint8]
 
 
@@ -105,6 +106,24 @@ class _Geometry:
         self.view_half_rad = float(max(np.max(np.abs(self.bearings[c][0])) for c in (LEFT, RIGHT)))
 
 
+def stereo_floor(refined: F32, stereo: F32, max_m: float, window_px: int, min_valid: float) -> F32:
+    """Refined depth, lowered to the stereo depth where stereo is nearer, under ``max_m`` and
+    dense: SGBM's stray matches come alone, a real surface fills its neighbourhood. Each pixel
+    takes the median of the stereo depth around it (``window_px`` square, invalid pixels read
+    as far, so holes never pull depth nearer) and counts only where at least ``min_valid`` of
+    that window has a valid match."""
+    valid = np.isfinite(stereo) & (stereo > 0)
+    if not valid.any():
+        return refined
+    far = np.float32(2.0 * max_m)
+    filled = np.where(valid, np.minimum(stereo, far), far).astype(np.float32)
+    med = cv2.medianBlur(filled, window_px)  # OpenCV's float median takes 3 or 5
+    share = cv2.blur(valid.astype(np.float32), (window_px, window_px), borderType=cv2.BORDER_CONSTANT)
+    with np.errstate(invalid="ignore"):
+        near = valid & (share >= min_valid) & (med < max_m) & ~(med >= refined)
+    return np.where(near, med, refined).astype(np.float32)
+
+
 class AvoidancePipeline:
     def __init__(self, calib: RigCalibration, cfg: StackConfig, mono: MonoDepthEstimator) -> None:
         self.cfg = cfg
@@ -119,6 +138,7 @@ class AvoidancePipeline:
         self.corridor: CorridorPlanner | None = (
             CorridorPlanner(cfg.corridor, cfg.avoid, geo0.view_half_rad) if cfg.avoid.law == "corridor" else None
         )
+        self._stereo_prev_ne: F64 = np.zeros((0, 2))  # last frame's stereo points (NED), to confirm
 
     def _geometry(self, width: int, height: int) -> _Geometry:
         key = (width, height)
@@ -204,19 +224,44 @@ class AvoidancePipeline:
         per = Perception(per.refined_m, per.stereo_m, per.commands, per.update, times, per.labels)
         return StepResult(sp, delta_t, delta_v, p_frame, per)
 
-    def _nearest_depth(self, per: Perception, cam: int) -> F32:
-        """Refined depth, or the stereo depth where stereo measured something nearer (in the
-        overlap, up to ``corridor.stereo_max_m``): the regression fixes one scale and offset
-        for the whole image, and the network reads a trunk that fills the view too far away;
-        stereo at 1-4 m is the better measurement there."""
+    def _stereo_depth(self, per: Perception, cam: int, rays: CameraRays, level: F64 | None) -> F32 | None:
+        """The stereo depth where stereo measured something nearer than the refined depth (in
+        the overlap, up to ``corridor.stereo_max_m``, on rays at or above
+        ``corridor.stereo_min_elevation_deg`` in the level frame), decimated like ``rays``;
+        +inf elsewhere. None when there is nothing (or the option is off).
+
+        The regression fixes one scale and offset for the whole image, and the network reads a
+        wall or a trunk that fills the view too far away; stereo at 1-4 m is the better
+        measurement there. Below the horizon stereo mostly sees the ground, where a wrong match
+        lifts a ground pixel into the flight band; an obstacle in the band crosses the horizon."""
         d = per.refined_m[cam]
         st = per.stereo_m.get(cam)
-        lim = self.cfg.corridor.stereo_max_m
-        if st is None or lim <= 0 or st.shape != d.shape:
-            return d
-        with np.errstate(invalid="ignore"):
-            near = np.isfinite(st) & (st > 0) & (st < lim) & ~(st >= d)
-        return np.where(near, st, d).astype(np.float32)
+        cc = self.cfg.corridor
+        if st is None or cc.stereo_max_m <= 0 or st.shape != d.shape:
+            return None
+        floor = stereo_floor(d, st, cc.stereo_max_m, cc.stereo_window_px, cc.stereo_min_valid)
+        h, w = rays.rays_flu.shape[:2]
+        sub_d = d[:: rays.stride, :: rays.stride][:h, :w]
+        sub_f = floor[:: rays.stride, :: rays.stride][:h, :w]
+        r = rays.rays_flu if level is None else rays.rays_flu @ level.T
+        above = r[..., 2] >= math.tan(math.radians(cc.stereo_min_elevation_deg)) * np.hypot(r[..., 0], r[..., 1])
+        use = above & (sub_f < sub_d)
+        if not use.any():
+            return None
+        return np.where(use, sub_f, np.inf).astype(np.float32)
+
+    def _confirmed_stereo(self, pts_fr: F64, n: float, e: float, yaw: float) -> F64:
+        """The stereo points that a stereo point of the previous frame confirms (within
+        ``corridor.stereo_confirm_m`` in NED): a surface stays where it is from one frame to the
+        next, SGBM's wrong matches do not (single-frame false obstacles stopped the vehicle
+        in open forest)."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        ne = np.stack([n + pts_fr[:, 0] * c - pts_fr[:, 1] * s, e + pts_fr[:, 0] * s + pts_fr[:, 1] * c], axis=1)
+        prev, self._stereo_prev_ne = self._stereo_prev_ne, ne
+        if len(ne) == 0 or len(prev) == 0:
+            return np.zeros((0, 2))
+        d2 = ((ne[:, None, :] - prev[None, :, :]) ** 2).sum(axis=2).min(axis=1)
+        return pts_fr[d2 <= self.cfg.corridor.stereo_confirm_m**2]
 
     def _corridor_step(
         self,
@@ -238,10 +283,20 @@ class AvoidancePipeline:
             h, w = next(iter(per.refined_m.values())).shape[:2]
             geo = self._geometry(w, h)
             level = None if tilt_rad is None else level_rotation(*tilt_rad)
+            cams = list(per.refined_m)
             pts = np.concatenate(
-                [points_from_depth(self._nearest_depth(per, c), geo.rays[c], alt, self.cfg.corridor, level)
-                 for c in per.refined_m]
+                [points_from_depth(per.refined_m[c], geo.rays[c], alt, self.cfg.corridor, level) for c in cams]
             )
+            st_pts = []
+            for c in cams:
+                sd = self._stereo_depth(per, c, geo.rays[c], level)
+                if sd is not None:
+                    rays1 = CameraRays(geo.rays[c].rays_flu, geo.rays[c].origin_flu_m, 1)
+                    st_pts.append(points_from_depth(sd, rays1, alt, self.cfg.corridor, level))
+            if self.cfg.corridor.stereo_max_m > 0:
+                conf = self._confirmed_stereo(np.concatenate(st_pts) if st_pts else np.zeros((0, 2)), n, e, yaw_rad)
+                if len(conf):
+                    pts = np.concatenate([pts, conf])
         else:
             pts = np.zeros((0, 2))
         cmd = self.corridor.step(pts, (n, e), yaw_rad, goal_ne_m, t_ns, velocity_ne_mps)
