@@ -1,6 +1,6 @@
 """One closed-loop flight: simulation + autopilot here, the avoidance stack as a subprocess.
 
-Lockstep (docs/interfaces.md, DESIGN.md): frame k is captured at ``t_k``; sim time never passes
+Lockstep (docs/interfaces.md): frame k is captured at ``t_k``; sim time never passes
 ``t_k + latency`` until the stack has acked frame k (and, when it says *answered*, its setpoint
 has arrived). Messages from the stack are applied only at those gates, at the gate's sim time,
 so the trajectory is a function of the seed alone. Frame k+1 is rendered *before* the runner
@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from hil.errors import FrameTransportError, HilError, LockstepTimeout
-from hil.faults import UNIT_AVOIDANCE, CameraFaultInjector
+from hil.faults import CAMERA_UNITS, STACK_HANG, STACK_KILL, UNIT_AVOIDANCE, CameraFaultInjector
 from hil.frames_server import CAM_LEFT, CAM_RIGHT, ENC_DEPTH32F, ENC_RGB8, FrameServer, Image
 from hil.process import ManagedProcess
 from hil.runner.stack_link import named_value, stack_argv, wait_for_setpoint
@@ -67,10 +67,11 @@ class FlightOptions:
 
 @dataclass
 class FlightResult:
+    """What one flight left: its summary, report folder, record and world. The verdict against
+    a scenario's pass criteria is ``hil.checks.judge(scenario, record, summary)``."""
+
     summary: dict[str, Any]
     out_dir: Path
-    passed: bool
-    failures: list[str]
     record: Any = None
     world: Any = None
 
@@ -167,7 +168,7 @@ class Flight:
         )
         self._ap_events_seen = 0
         self.faults = CameraFaultInjector(self.sc.faults, self.seed, on_event=self._event)
-        for unit in (200, 201, 202, UNIT_AVOIDANCE):
+        for unit in (*CAMERA_UNITS, UNIT_AVOIDANCE):
             self.ap.register_failure_unit(unit, self._on_inject_failure)
         self.calibration_path = self.out / "rig.yaml"
         self.sim.rig.calibration.to_yaml(self.calibration_path)
@@ -216,11 +217,11 @@ class Flight:
     def _on_inject_failure(self, unit: int, failure_type: int, param3: float) -> bool:
         t = self.sim.time_ns
         if unit == UNIT_AVOIDANCE:
-            if failure_type == 1:
+            if failure_type == STACK_KILL:
                 self._event(t, "fault", "stack killed (MAV_CMD_INJECT_FAILURE)")
                 self.stack.kill_now()
                 return True
-            if failure_type == 2:
+            if failure_type == STACK_HANG:
                 self._event(t, "fault", "stack hung (MAV_CMD_INJECT_FAILURE)")
                 self.stack.pause()
                 return True
@@ -540,7 +541,7 @@ class Flight:
         if self._recorder is not None:
             record = self._recorder.close(summary)
         return FlightResult(
-            summary=summary, out_dir=self.out, passed=False, failures=[], record=record, world=getattr(self, "world", None)
+            summary=summary, out_dir=self.out, record=record, world=getattr(self, "world", None)
         )
 
 

@@ -116,4 +116,4 @@ def kinematic_fly(sc: Scenario, opt: FlightOptions) -> FlightResult:
     }
     record = rec.close(summary)
     del events
-    return FlightResult(summary=summary, out_dir=opt.out_dir, passed=False, failures=[], record=record, world=world)
+    return FlightResult(summary=summary, out_dir=opt.out_dir, record=record, world=world)
