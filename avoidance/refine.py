@@ -42,7 +42,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import theilslopes
 
 from avoidance.config import RefineConfig
 from avoidance.superpixels import group_stats, to_grid
@@ -197,12 +196,28 @@ class ScaleOffsetFilter:
         return (self.scale * np.asarray(mono, dtype=np.float32) + self.offset_m).astype(np.float32)
 
 
+def theil_sen_line(x: F64, y: F64) -> tuple[float, float]:
+    """Theil-Sen estimate of y = s x + t, as ``scipy.stats.theilslopes(y, x)`` computes it
+    (median of the pairwise slopes with distinct x; intercept median(y) - s median(x)), nan
+    when every x is the same. Written here because importing scipy.stats took a second of CPU
+    at every start of the stack, for this one function."""
+    xa = np.asarray(x, dtype=float).ravel()
+    ya = np.asarray(y, dtype=float).ravel()
+    dx = xa[:, np.newaxis] - xa
+    dy = ya[:, np.newaxis] - ya
+    pos = dx > 0
+    if not pos.any():
+        return math.nan, math.nan
+    slope = float(np.median(dy[pos] / dx[pos]))
+    return slope, float(np.median(ya) - slope * np.median(xa))
+
+
 def _theil_sen(x: F64, y: F64) -> tuple[float, float] | None:
     """Theil-Sen slope and intercept of y on x; None when undefined or not increasing."""
     if x.size < 2:
         return None
     with np.errstate(all="ignore"):
-        s0, t0, _lo, _hi = theilslopes(y, x)
+        s0, t0 = theil_sen_line(x, y)
     if not (math.isfinite(s0) and math.isfinite(t0)) or s0 <= 0:
         return None
     return float(s0), float(t0)
