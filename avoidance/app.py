@@ -13,6 +13,7 @@ import enum
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from avoidance.calibration import RigCalibration
@@ -52,6 +53,18 @@ class MissionResult:
     frames: int
     answered: int
     reached_goal: bool
+
+
+@dataclass(frozen=True)
+class _FrameContext:
+    """What every phase handler needs of one frame set."""
+
+    fs: FrameSet
+    t_ns: int
+    ms: int
+    good: dict[int, Image]
+    critical: bool
+    wall0: float
 
 
 class StackApp:
@@ -160,9 +173,33 @@ class StackApp:
                 self._critical_sent_ms = now_ms
 
     def _on_frame(self, fs: FrameSet) -> bool:
+        """One frame set: health, heartbeat, then the handler of the mission phase. A handler
+        returns whether the frame was answered, or None when it moved the mission on to a
+        phase that handles this same frame too (autopilot found -> wait for the estimate;
+        altitude reached -> warm-up)."""
+        f = self._frame_context(fs)
+        handlers: dict[Phase, Callable[[_FrameContext], bool | None]] = {
+            Phase.WAIT_AUTOPILOT: self._on_wait_autopilot,
+            Phase.WAIT_ESTIMATE: self._on_wait_estimate,
+            Phase.CLIMB: self._on_climb,
+            Phase.WARMUP: self._on_warmup,
+            Phase.FLY: lambda c: self._fly(c.fs, c.good, c.critical, c.t_ns, c.wall0),
+            Phase.LANDING: self._on_landing,
+        }
+        while True:
+            handler = handlers.get(self.phase)
+            if handler is None:
+                return False
+            before = self.phase
+            answered = handler(f)
+            if answered is not None:
+                return answered
+            if self.phase is before:  # a handler that falls through must have moved the phase on
+                return False
+
+    def _frame_context(self, fs: FrameSet) -> _FrameContext:
         wall0 = time.perf_counter()
         t_ns = fs.capture_time_ns
-        ms = t_ns // 1_000_000
         self._last_frame_ns = max(self._last_frame_ns, t_ns)
         if self._first_ns is None:
             self._first_ns = t_ns
@@ -181,60 +218,67 @@ class StackApp:
         for c, why in report.reasons.items():
             log.debug("t=%.3f camera %d dropout: %s", t_ns * 1e-9, c, why)
         self._check_wall_timeouts()
-        ap = self.client.ap
-        mcfg = self.cfg.mavlink
+        return _FrameContext(fs, t_ns, t_ns // 1_000_000, good, critical, wall0)
 
-        if self.phase is Phase.WAIT_AUTOPILOT:
-            if ap.system is None:
-                return False
-            log.info("autopilot sys %s comp %s", ap.system, ap.component)
-            self._enter(Phase.WAIT_ESTIMATE, t_ns)
-        if self.phase is Phase.WAIT_ESTIMATE:
-            if not (self.client.estimate_healthy() and self._cameras_up):
-                if t_ns - self._t_phase_ns > mcfg.estimate_timeout_s * 1e9:
-                    if not self._cameras_up:
-                        raise CamerasNeverUpError("the cameras gave no good frame before take-off")
-                    raise NoAutopilotError(f"no healthy position estimate within {mcfg.estimate_timeout_s} s")
-                return False
-            res = self.client.arm()
-            if res != mavlink.MAV_RESULT_ACCEPTED:
-                raise ArmingRefusedError(f"arming refused (MAV_RESULT {res}); autopilot said: {ap.status_texts[-3:]}")
-            res = self.client.takeoff(self.cfg.avoid.altitude_m)
-            if res != mavlink.MAV_RESULT_ACCEPTED:
-                raise TakeoffFailedError(f"take-off refused (MAV_RESULT {res})")
-            self._enter(Phase.CLIMB, t_ns)
+    def _on_wait_autopilot(self, f: _FrameContext) -> bool | None:
+        ap = self.client.ap
+        if ap.system is None:
             return False
-        if self.phase is Phase.CLIMB:
-            pose, _yaw = self.client.pose_at(ms)
-            if pose is not None and -pose.position_ned_m[2] >= 0.9 * self.cfg.avoid.altitude_m:
-                self._enter(Phase.WARMUP, t_ns)
-            elif t_ns - self._t_phase_ns > mcfg.takeoff_timeout_s * 1e9:
-                raise TakeoffFailedError(f"altitude {self.cfg.avoid.altitude_m} m not reached in {mcfg.takeoff_timeout_s} s")
-            else:
-                return False
-        if self.phase is Phase.WARMUP:
-            _pose, yaw = self.client.pose_at(ms)
-            if good and self.baseline is None:
-                # feed the refinement while hovering, so s and t have converged when FLY starts
-                rgb = {c: im.data for c, im in good.items()}
-                depth = {c: fs.depth[c].data for c in good if c in fs.depth}
-                alt = -_pose.position_ned_m[2] if _pose is not None else None
-                self.pipeline.perceive(rgb, depth or None, t_ns, alt)
-            self.client.setpoint(ms, 0.0, 0.0, 0.0, yaw if yaw is not None else self._hold_yaw(ms))
-            if t_ns - self._t_phase_ns >= mcfg.offboard_warmup_s * 1e9:
-                res = self.client.set_offboard()
-                if res != mavlink.MAV_RESULT_ACCEPTED:
-                    raise OffboardRefusedError(f"OFFBOARD refused (MAV_RESULT {res})")
-                self._enter(Phase.FLY, t_ns)
-            return True
-        if self.phase is Phase.FLY:
-            return self._fly(fs, good, critical, t_ns, wall0)
-        if self.phase is Phase.LANDING:
-            if ap.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND or not ap.armed:
-                self._enter(Phase.DONE, t_ns)
-            elif t_ns - self._t_phase_ns > mcfg.land_timeout_s * 1e9:
-                raise LandFailedError(f"not landed {mcfg.land_timeout_s} s after MAV_CMD_NAV_LAND")
+        log.info("autopilot sys %s comp %s", ap.system, ap.component)
+        self._enter(Phase.WAIT_ESTIMATE, f.t_ns)
+        return None
+
+    def _on_wait_estimate(self, f: _FrameContext) -> bool | None:
+        mcfg = self.cfg.mavlink
+        if not (self.client.estimate_healthy() and self._cameras_up):
+            if f.t_ns - self._t_phase_ns > mcfg.estimate_timeout_s * 1e9:
+                if not self._cameras_up:
+                    raise CamerasNeverUpError("the cameras gave no good frame before take-off")
+                raise NoAutopilotError(f"no healthy position estimate within {mcfg.estimate_timeout_s} s")
             return False
+        res = self.client.arm()
+        if res != mavlink.MAV_RESULT_ACCEPTED:
+            texts = self.client.ap.status_texts[-3:]
+            raise ArmingRefusedError(f"arming refused (MAV_RESULT {res}); autopilot said: {texts}")
+        res = self.client.takeoff(self.cfg.avoid.altitude_m)
+        if res != mavlink.MAV_RESULT_ACCEPTED:
+            raise TakeoffFailedError(f"take-off refused (MAV_RESULT {res})")
+        self._enter(Phase.CLIMB, f.t_ns)
+        return False
+
+    def _on_climb(self, f: _FrameContext) -> bool | None:
+        mcfg = self.cfg.mavlink
+        pose, _yaw = self.client.pose_at(f.ms)
+        if pose is not None and -pose.position_ned_m[2] >= 0.9 * self.cfg.avoid.altitude_m:
+            self._enter(Phase.WARMUP, f.t_ns)
+            return None
+        if f.t_ns - self._t_phase_ns > mcfg.takeoff_timeout_s * 1e9:
+            raise TakeoffFailedError(f"altitude {self.cfg.avoid.altitude_m} m not reached in {mcfg.takeoff_timeout_s} s")
+        return False
+
+    def _on_warmup(self, f: _FrameContext) -> bool | None:
+        mcfg = self.cfg.mavlink
+        pose, yaw = self.client.pose_at(f.ms)
+        if f.good and self.baseline is None:
+            # feed the refinement while hovering, so s and t have converged when FLY starts
+            rgb = {c: im.data for c, im in f.good.items()}
+            depth = {c: f.fs.depth[c].data for c in f.good if c in f.fs.depth}
+            alt = -pose.position_ned_m[2] if pose is not None else None
+            self.pipeline.perceive(rgb, depth or None, f.t_ns, alt)
+        self.client.setpoint(f.ms, 0.0, 0.0, 0.0, yaw if yaw is not None else self._hold_yaw(f.ms))
+        if f.t_ns - self._t_phase_ns >= mcfg.offboard_warmup_s * 1e9:
+            res = self.client.set_offboard()
+            if res != mavlink.MAV_RESULT_ACCEPTED:
+                raise OffboardRefusedError(f"OFFBOARD refused (MAV_RESULT {res})")
+            self._enter(Phase.FLY, f.t_ns)
+        return True
+
+    def _on_landing(self, f: _FrameContext) -> bool | None:
+        ap, mcfg = self.client.ap, self.cfg.mavlink
+        if ap.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND or not ap.armed:
+            self._enter(Phase.DONE, f.t_ns)
+        elif f.t_ns - self._t_phase_ns > mcfg.land_timeout_s * 1e9:
+            raise LandFailedError(f"not landed {mcfg.land_timeout_s} s after MAV_CMD_NAV_LAND")
         return False
 
     def _fly(self, fs: FrameSet, good: dict[int, Image], critical: bool, t_ns: int, wall0: float) -> bool:
