@@ -118,6 +118,24 @@ class _TrajectoryDigest:
         return self._h.hexdigest()
 
 
+@dataclass
+class _LoopState:
+    """The main loop's bookkeeping between ticks."""
+
+    duration_ns: int
+    rec_every: int  # physics ticks per recorded sample
+    next_capture: int  # sim ns of the next frame capture
+    wall0: float  # wall clock at the start (real-time pacing)
+    lockstep: bool
+    seq: int = 0
+    tick: int = 0
+    ready: deque[tuple[int, int, list[Image]]] = field(default_factory=deque)  # rendered, not sent
+    outstanding: deque[tuple[int, int, int]] = field(default_factory=deque)  # (seq, capture_ns, gate_ns)
+    landed_since: int | None = None
+    stack_gone_at: int | None = None
+    was_armed: bool = False
+
+
 class Flight:
     """Owns every resource of one flight; ``run()`` always releases them."""
 
@@ -310,106 +328,129 @@ class Flight:
         return self._finish(wall, error)
 
     def _loop(self) -> None:
-        sim, ap, sc = self.sim, self.ap, self.sc
-        duration_ns = round((self.opt.duration_s or sc.duration_s) * 1e9)
-        period = sc.frame_period_ns
-        latency = sc.latency_ns
-        dt = sim.physics_dt_ns
-        rec_every = max(1, round(1e9 / RECORD_RATE_HZ / dt))
-        next_capture = period
-        seq = 0
-        ready: deque[tuple[int, int, list[Image]]] = deque()
-        outstanding: deque[tuple[int, int, int]] = deque()  # (seq, capture_ns, gate_ns)
-        landed_since: int | None = None
-        stack_gone_at: int | None = None
-        was_armed = False
-        tick = 0
-        wall0 = time.monotonic()
-        lockstep = sc.mode == "lockstep" and not self.opt.realtime
-        ap.links["offboard"].hold = lockstep
-        while sim.time_ns < duration_ns:
+        """Tick the simulation until an end rule holds; each tick: faults on the stack process,
+        capture, the frame exchange (lockstep gates or wall-clock pacing), one autopilot step,
+        then the ground truth."""
+        sim, sc = self.sim, self.sc
+        st = _LoopState(
+            duration_ns=round((self.opt.duration_s or sc.duration_s) * 1e9),
+            rec_every=max(1, round(1e9 / RECORD_RATE_HZ / sim.physics_dt_ns)),
+            next_capture=sc.frame_period_ns,
+            wall0=time.monotonic(),
+            lockstep=sc.mode == "lockstep" and not self.opt.realtime,
+        )
+        self.ap.links["offboard"].hold = st.lockstep
+        while sim.time_ns < st.duration_ns:
             t = sim.time_ns
-            # process faults on the stack itself
-            for pf in self.faults.due_process_faults(t):
-                if pf.kind == "kill_stack":
-                    self._event(t, "fault", "stack killed (scenario)")
-                    self.stack.kill_now()
-                elif pf.kind == "hang_stack":
-                    self._event(t, "fault", "stack hung (scenario)")
-                    self.stack.pause()
-            stack_up = self.stack.alive() and self.server.connected
-            if not stack_up and stack_gone_at is None:
-                stack_gone_at = t
-                self.stack_exit_code = self.stack.returncode
-                self._event(t, "stack_exit", f"stack is gone (exit code {self.stack_exit_code})")
-                outstanding.clear()
-                ready.clear()
-            # capture
-            if t >= next_capture:
-                if stack_up:
-                    if ready:
-                        self.frames_dropped += len(ready)
-                        ready.clear()
-                    ready.append((seq, t, self._render_frame_set(seq)))
-                    seq += 1
-                next_capture += period
-            if lockstep:
-                while stack_up and outstanding and outstanding[0][2] <= t:
-                    stack_up = self._gate(outstanding.popleft())
-                if stack_up and ready and not outstanding:
-                    s, cap, imgs = ready.popleft()
-                    stack_up = self._send(s, cap, imgs)
-                    if stack_up:
-                        outstanding.append((s, cap, cap + latency))
+            self._process_faults(t)
+            stack_up = self._stack_up(t, st)
+            self._capture(t, st, stack_up)
+            if st.lockstep:
+                self._exchange_lockstep(t, st, stack_up)
             else:
-                self._service_stack()
-                if stack_up and ready:
-                    s, cap, imgs = ready.popleft()
-                    self._send(s, cap, imgs)
-                    while True:
-                        try:
-                            ack = self.server.poll_ack()
-                        except FrameTransportError:
-                            break
-                        if ack is None:
-                            break
-                        self._count_ack(ack.answered)
-                target = wall0 + t / 1e9 / self.opt.speed
-                delay = target - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-            ap.step()
-            tick += 1
-            # ground truth: collisions, goal, record
-            for c in sim.collisions():
-                other = c.role if c.obstacle_index is None else f"{c.role} #{c.obstacle_index}"
-                self.collisions.append((c.time_ns, [float(x) for x in c.position_enu_m], other))
-                self._event(c.time_ns, "collision", f"hit {other} at {c.speed_mps:.2f} m/s")
-                if self._recorder is not None:
-                    self._recorder.add_collision(c.time_ns, c.position_enu_m, other)
-            if tick % rec_every == 0:
-                self._record_state()
-                self._drain_autopilot_events()
-            if self.collisions and sc.stop_on_collision:
+                self._exchange_realtime(t, st, stack_up)
+            self.ap.step()
+            st.tick += 1
+            self._ground_truth(st)
+            if self._ended(st):
                 break
-            if ap.armed:
-                was_armed = True
-            if was_armed and not ap.armed and ap.landed:
-                landed_since = landed_since if landed_since is not None else sim.time_ns
-                if sim.time_ns - landed_since > END_AFTER_LANDED_S * 1e9:
-                    break
-            if stack_gone_at is not None and sim.time_ns - stack_gone_at > AFTER_STACK_EXIT_S * 1e9:
-                break
-            if (
-                self.opt.end_after_goal_s is not None
-                and self.goal_time_ns is not None
-                and sim.time_ns - self.goal_time_ns > self.opt.end_after_goal_s * 1e9
-            ):
-                self._event(sim.time_ns, "end", f"{self.opt.end_after_goal_s:.1f} s after the goal: outcome decided")
-                break
-            if self.opt.progress is not None and tick % 240 == 0:
-                self.opt.progress(sim.time_ns / duration_ns)
+            if self.opt.progress is not None and st.tick % 240 == 0:
+                self.opt.progress(sim.time_ns / st.duration_ns)
         self.sim_end_ns = sim.time_ns
+
+    def _process_faults(self, t: int) -> None:
+        """The scenario's faults on the stack process itself (kill, hang) that are due."""
+        for pf in self.faults.due_process_faults(t):
+            if pf.kind == "kill_stack":
+                self._event(t, "fault", "stack killed (scenario)")
+                self.stack.kill_now()
+            elif pf.kind == "hang_stack":
+                self._event(t, "fault", "stack hung (scenario)")
+                self.stack.pause()
+
+    def _stack_up(self, t: int, st: _LoopState) -> bool:
+        """Whether the stack runs and is connected; the first time it is not, say so and drop
+        the frames in flight."""
+        up = self.stack.alive() and self.server.connected
+        if not up and st.stack_gone_at is None:
+            st.stack_gone_at = t
+            self.stack_exit_code = self.stack.returncode
+            self._event(t, "stack_exit", f"stack is gone (exit code {self.stack_exit_code})")
+            st.outstanding.clear()
+            st.ready.clear()
+        return up
+
+    def _capture(self, t: int, st: _LoopState, stack_up: bool) -> None:
+        """Render the frame set due now (for a stack that is up); an unsent older one is dropped."""
+        if t < st.next_capture:
+            return
+        if stack_up:
+            if st.ready:
+                self.frames_dropped += len(st.ready)
+                st.ready.clear()
+            st.ready.append((st.seq, t, self._render_frame_set(st.seq)))
+            st.seq += 1
+        st.next_capture += self.sc.frame_period_ns
+
+    def _exchange_lockstep(self, t: int, st: _LoopState, stack_up: bool) -> None:
+        """Wait at each due gate for the stack's answer, then send the next frame set."""
+        while stack_up and st.outstanding and st.outstanding[0][2] <= t:
+            stack_up = self._gate(st.outstanding.popleft())
+        if stack_up and st.ready and not st.outstanding:
+            s, cap, imgs = st.ready.popleft()
+            if self._send(s, cap, imgs):
+                st.outstanding.append((s, cap, cap + self.sc.latency_ns))
+
+    def _exchange_realtime(self, t: int, st: _LoopState, stack_up: bool) -> None:
+        """Wall-clock mode: send what is ready, count the acks that came, sleep to the pace."""
+        self._service_stack()
+        if stack_up and st.ready:
+            s, cap, imgs = st.ready.popleft()
+            self._send(s, cap, imgs)
+            while True:
+                try:
+                    ack = self.server.poll_ack()
+                except FrameTransportError:
+                    break
+                if ack is None:
+                    break
+                self._count_ack(ack.answered)
+        delay = st.wall0 + t / 1e9 / self.opt.speed - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+
+    def _ground_truth(self, st: _LoopState) -> None:
+        """Collisions of this tick; the state, the goal test and the autopilot's events at the
+        record rate."""
+        for c in self.sim.collisions():
+            other = c.role if c.obstacle_index is None else f"{c.role} #{c.obstacle_index}"
+            self.collisions.append((c.time_ns, [float(x) for x in c.position_enu_m], other))
+            self._event(c.time_ns, "collision", f"hit {other} at {c.speed_mps:.2f} m/s")
+            if self._recorder is not None:
+                self._recorder.add_collision(c.time_ns, c.position_enu_m, other)
+        if st.tick % st.rec_every == 0:
+            self._record_state()
+            self._drain_autopilot_events()
+
+    def _ended(self, st: _LoopState) -> bool:
+        """The end rules: a collision (when the scenario stops on one), landed for a while after
+        flying, the stack gone for a while, or (campaigns) the goal reached a while ago."""
+        now, ap = self.sim.time_ns, self.ap
+        if self.collisions and self.sc.stop_on_collision:
+            return True
+        if ap.armed:
+            st.was_armed = True
+        if st.was_armed and not ap.armed and ap.landed:
+            st.landed_since = st.landed_since if st.landed_since is not None else now
+            if now - st.landed_since > END_AFTER_LANDED_S * 1e9:
+                return True
+        if st.stack_gone_at is not None and now - st.stack_gone_at > AFTER_STACK_EXIT_S * 1e9:
+            return True
+        after = self.opt.end_after_goal_s
+        if after is not None and self.goal_time_ns is not None and now - self.goal_time_ns > after * 1e9:
+            self._event(now, "end", f"{after:.1f} s after the goal: outcome decided")
+            return True
+        return False
 
     def _send(self, seq: int, capture_ns: int, imgs: list[Image]) -> bool:
         # The stack learns the autopilot's state up to now, together with the frame, and
