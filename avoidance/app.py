@@ -1,4 +1,4 @@
-"""The stack's main loop: frame sets in, setpoints and acks out (issue 4 items 6-7).
+"""The stack's main loop: frame sets in, setpoints and acks out.
 
 Lockstep rules (docs/interfaces.md): the stack's clock is the capture time of the frame it
 processes; every frame set gets exactly one ack, sent AFTER that frame's setpoint (or

@@ -1,4 +1,4 @@
-"""Depth refinement (paper §III-B, eqs. 2-3; DESIGN.md gaps 1-2).
+"""Depth refinement (paper §III-B, eqs. 2-3; where the paper is open or wrong, below).
 
 Choices where the paper is open, each tested:
 
