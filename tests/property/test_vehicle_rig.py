@@ -8,7 +8,7 @@ from collections.abc import Iterator
 import numpy as np
 import pybullet as p
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from vehicle.sim import SimConfig, Simulation
@@ -24,12 +24,54 @@ def sim() -> Iterator[Simulation]:
         yield s
 
 
+#: Where TinyRenderer puts a point, in pixel indices, relative to the calibration's projection
+#: (OpenCV convention: pixel centres at integers). Measured over 60 random markers: u +0.52,
+#: v -0.50 px (std 0.08 / 0.10), the same for both cameras: the rendered images sit half a pixel
+#: off the calibration the stack is given. A known defect, kept visible by the strict xfail below;
+#: fixing it changes every rendered image, so every flight.
+RENDER_OFFSET_PX = (0.5, -0.5)
+
+
+def _marker_centroid(sim: Simulation, cam: str, dist: float, fx: float, fy: float) -> tuple[float, float, float, float]:
+    """Render a ~2 px sphere at the ray of pixel (u0, v0); return u0, v0 and the marker's centroid."""
+    sim.reset_pose([0.0, 0.0, 20.0])
+    cal = sim.rig.calibration
+    k = cal.cameras[cam].camera_matrix
+    w, h = cal.image_width, cal.image_height
+    u0, v0 = k[0, 2] + fx * (w / 2 - 6), k[1, 2] + fy * (h / 2 - 6)
+    ray = np.linalg.solve(k, [u0, v0, 1.0]) * dist
+    c_pos, r_wc = sim.rig.camera_pose_enu(sim, cam)  # type: ignore[arg-type]
+    point = c_pos + r_wc @ ray
+    radius = 2.0 * dist / k[0, 0]
+    background = sim.rig.render_camera(sim, cam)  # type: ignore[arg-type]
+    vis = p.createVisualShape(p.GEOM_SPHERE, radius=radius, physicsClientId=sim.client_id)
+    body = p.createMultiBody(0, -1, vis, basePosition=point.tolist(), physicsClientId=sim.client_id)
+    try:
+        img = sim.rig.render_camera(sim, cam)  # type: ignore[arg-type]
+    finally:
+        p.removeBody(body, physicsClientId=sim.client_id)
+    vv, uu = np.nonzero(img.depth < background.depth - 1e-3)
+    assert len(uu) > 0, "marker not rendered"
+    return u0, v0, float(uu.mean()), float(vv.mean())
+
+
+@pytest.mark.xfail(strict=True, reason="rendered images sit half a pixel off the calibration (RENDER_OFFSET_PX)")
+def test_render_matches_the_calibration_to_a_quarter_pixel(sim: Simulation) -> None:
+    errs = []
+    for cam in ("left", "right"):
+        for fx, fy in ((-0.5, 0.3), (0.0, 0.0), (0.6, -0.4)):
+            u0, v0, uc, vc = _marker_centroid(sim, cam, 6.0, fx, fy)
+            errs.append((uc - u0, vc - v0))
+    assert np.abs(np.mean(errs, axis=0)).max() < 0.25
+
+
 @given(
     cam=st.sampled_from(["left", "right"]),
     dist=st.floats(2.0, 20.0),
     fx=st.floats(-0.8, 0.8),
     fy=st.floats(-0.8, 0.8),
 )
+@example(cam="right", dist=16.33, fx=-0.43, fy=-0.72)  # 0.78 px from the projection: failed the 0.75 px bound
 @SETTINGS
 def test_point_projects_to_expected_pixel(sim: Simulation, cam: str, dist: float, fx: float, fy: float) -> None:
     sim.reset_pose([0.0, 0.0, 20.0])
@@ -52,7 +94,8 @@ def test_point_projects_to_expected_pixel(sim: Simulation, cam: str, dist: float
         p.removeBody(body, physicsClientId=sim.client_id)
     vv, uu = np.nonzero(img.depth < background.depth - 1e-3)
     assert len(uu) > 0, "marker not rendered"
-    assert abs(uu.mean() - u0) < 0.75 and abs(vv.mean() - v0) < 0.75
+    # the centroid of a ~13-pixel marker, against the projection plus the renderer's known offset
+    assert abs(uu.mean() - (u0 + RENDER_OFFSET_PX[0])) < 0.35 and abs(vv.mean() - (v0 + RENDER_OFFSET_PX[1])) < 0.35
     assert abs(float(np.median(img.depth[vv, uu])) - (dist - radius * 0.7)) < 0.02 * dist
 
 
