@@ -21,3 +21,8 @@ class StackProcessError(HilError):
 
 class LockstepTimeout(StackProcessError):
     """The stack did not answer a frame within the runner's wall-clock watchdog."""
+
+
+class FlightSetupError(HilError):
+    """A flight could not be set up (world, simulation, autopilot, frame server, recorder);
+    whatever was opened before the failure has been released."""

@@ -12,6 +12,7 @@ per-frame watchdog that catches a hung stack.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 import shlex
@@ -27,13 +28,20 @@ from typing import Any
 
 import numpy as np
 
-from hil.errors import FrameTransportError, HilError, LockstepTimeout
+from hil.errors import (
+    FlightSetupError,
+    FrameTransportError,
+    HilError,
+    LockstepTimeout,
+    StackProcessError,
+)
 from hil.faults import CAMERA_UNITS, STACK_HANG, STACK_KILL, UNIT_AVOIDANCE, CameraFaultInjector
 from hil.frames_server import CAM_LEFT, CAM_RIGHT, ENC_DEPTH32F, ENC_RGB8, FrameServer, Image
 from hil.process import ManagedProcess
 from hil.runner.stack_link import named_value, stack_argv, wait_for_setpoint
 from hil.scenario import Scenario
 from vehicle import frames
+from vehicle.errors import VehicleError
 
 RECORD_RATE_HZ = 50.0
 #: The harness has no RC. Without RC, PX4's offboard-loss fallback of COM_OBL_RC_ACT's manual
@@ -119,6 +127,67 @@ class _TrajectoryDigest:
 
 
 @dataclass
+class _Tally:
+    """What a flight counts as it goes; its summary is made of these (a flight that could not be
+    set up has an empty tally)."""
+
+    events: list[tuple[int, str, str]] = field(default_factory=list)
+    stack_values: dict[str, list[tuple[int, float]]] = field(default_factory=dict)
+    commands: int = 0
+    frames_sent: int = 0
+    frames_skipped: int = 0
+    frames_dropped: int = 0
+    answered: int = 0
+    collisions: list[tuple[int, list[float], str]] = field(default_factory=list)
+    goal_time_ns: int | None = None
+    stack_exit_code: int | None = None
+    sim_end_ns: int = 0
+    digest: _TrajectoryDigest = field(default_factory=_TrajectoryDigest)
+
+
+def _summary(
+    sc: Scenario,
+    seed: int,
+    tally: _Tally,
+    *,
+    wall_s: float,
+    error: str | None,
+    stack_argv: list[str] | None = None,
+    start_enu: np.ndarray | None = None,
+    goal_enu: np.ndarray | None = None,
+) -> dict[str, Any]:
+    """The flight's summary (the same keys whether or not the flight could be set up)."""
+    sim_s = tally.sim_end_ns / 1e9
+    lat = [v for _t, v in tally.stack_values.get("lat_ms", [])]
+    return {
+        "scenario": sc.name,
+        "seed": seed,
+        "stack_command": shlex.join(stack_argv or []),
+        "success": bool(tally.goal_time_ns is not None and not tally.collisions and error is None),
+        "collision": bool(tally.collisions),
+        "collisions": len(tally.collisions),
+        "goal_reached": tally.goal_time_ns is not None,
+        "time_to_goal_s": None if tally.goal_time_ns is None else tally.goal_time_ns / 1e9,
+        "sim_time_s": sim_s,
+        "wall_time_s": wall_s,
+        "real_time_factor": sim_s / wall_s if wall_s > 0 else math.nan,
+        "frames_sent": tally.frames_sent,
+        "frames_answered": tally.answered,
+        "frames_skipped": tally.frames_skipped,
+        "frames_dropped": tally.frames_dropped,
+        "setpoints": tally.commands,
+        "stack_latency_p50_ms": float(np.percentile(lat, 50)) if lat else None,
+        "stack_latency_p95_ms": float(np.percentile(lat, 95)) if lat else None,
+        "stack_exit_code": tally.stack_exit_code,
+        "trajectory_digest": tally.digest.hexdigest(),
+        "start_enu": [] if start_enu is None else [float(x) for x in start_enu],
+        "goal_enu": [] if goal_enu is None else [float(x) for x in goal_enu],
+        "goal_radius_m": sc.goal_radius_m,
+        "error": error,
+    }
+
+
+@dataclass
 class _LoopState:
     """The main loop's bookkeeping between ticks."""
 
@@ -137,98 +206,92 @@ class _LoopState:
 
 
 class Flight:
-    """Owns every resource of one flight; ``run()`` always releases them."""
+    """Owns every resource of one flight (world, simulation, autopilot, frame server, stack
+    process, recorder). Construction builds all of them or, failing, releases what it had
+    opened and raises :class:`FlightSetupError`; ``run()`` flies once and always releases them.
+    """
 
     def __init__(self, scenario: Scenario, options: FlightOptions) -> None:
+        from hil.autopilot import Autopilot, AutopilotConfig, LinkConfig
+        from hil.record import FlightRecorder
+        from hil.scenario import world_spec
+        from vehicle.sim import SimConfig, Simulation
+        from vehicle.worlds import generate_world
+
+        self._wall0 = time.monotonic()
         self.sc = scenario
         self.opt = options
         self.seed = scenario.seed if options.seed is None else options.seed
         self.out = options.out_dir
         _clear_previous_report(self.out)
         self.out.mkdir(parents=True, exist_ok=True)
-        self.events: list[tuple[int, str, str]] = []
-        self.stack_values: dict[str, list[tuple[int, float]]] = {}
-        self.commands = 0
-        self.frames_sent = 0
-        self.frames_skipped = 0
-        self.frames_dropped = 0
-        self.answered = 0
-        self.collisions: list[tuple[int, list[float], str]] = []
-        self.goal_time_ns: int | None = None
-        self.stack_exit_code: int | None = None
-        self.digest = _TrajectoryDigest()
-        self._recorder: Any = None
+        self.tally = _Tally()
+        self.mono = options.mono or scenario.stack.mono
         self._setpoint_ms_seen: set[int] = set()
-
-    # ---------------------------------------------------------------- set-up
-    def _build(self) -> None:
-        from hil.autopilot import Autopilot, AutopilotConfig, LinkConfig
-        from hil.scenario import world_spec
-        from vehicle.sim import SimConfig, Simulation
-        from vehicle.worlds import generate_world
-
-        spec = world_spec(self.sc.world)
-        self.world = generate_world(spec, seed=self.seed)
-        self.sim_config = SimConfig.model_validate(
-            {
-                "quad": self.sc.quad,
-                "rig": self.sc.rig.sim_config(),
-            }
-        )
-        self.sim = Simulation(self.sim_config, self.world, seed=self.seed)
-        self.stack_port = free_udp_port()
-        links = [LinkConfig(name="offboard", remote_port=self.stack_port, local_port=0)]
-        params = {**HARNESS_AUTOPILOT_PARAMS, **self.sc.autopilot_params}
-        self.ap = Autopilot(
-            self.sim,
-            AutopilotConfig(links=links, tlog_path=self.out / "flight.tlog", params=params),
-            seed=self.seed,
-        )
         self._ap_events_seen = 0
-        self.faults = CameraFaultInjector(self.sc.faults, self.seed, on_event=self._event)
-        for unit in (*CAMERA_UNITS, UNIT_AVOIDANCE):
-            self.ap.register_failure_unit(unit, self._on_inject_failure)
-        self.calibration_path = self.out / "rig.yaml"
-        self.sim.rig.calibration.to_yaml(self.calibration_path)
-        self.server = FrameServer()
-        start = np.array(self.world.start_enu_m, dtype=np.float64)
-        goal = np.array(self.world.goal_enu_m, dtype=np.float64)
-        self.start_enu = start
-        self.goal_enu = goal
-        goal_ned = frames.enu_to_ned(goal - start)
-        self.stack_argv = argv = stack_argv(
-            self.opt.stack_command or self.sc.stack.command or default_stack_command(),
-            mavlink_port=self.stack_port,
-            camera_url=self.server.url,
-            calibration=str(self.calibration_path),
-            goal_ned=[float(x) for x in goal_ned],
-            mono=self.opt.mono or self.sc.stack.mono,
-            seed=self.seed,
-            altitude_m=self.sc.flight_altitude_m,
-            config=self.sc.stack.config,
-            baseline="straight" if self.sc.stack.kind == "straight" else None,
-            extra=[*self.sc.stack.extra_args, *self.opt.extra_stack_args],
-        )
-        self.stack = ManagedProcess(argv, self.out / "stack.log", name="stack")
-        if self.opt.record_bag:
-            from hil.record import FlightRecorder
-
-            images = self.sc.record_images if self.opt.record_images is None else self.opt.record_images
-            self._recorder = FlightRecorder(
-                self.out, images=images, depth=images and self._record_depth, estimate_origin_enu=self.start_enu
-            )
-            if images:  # the stack's refined depth and weights of every frame, beside the cameras
-                self.server.on_view = self._recorder.add_view
+        self._recorder: FlightRecorder | None = None
+        sc = scenario
+        with contextlib.ExitStack() as undo:  # releases what was opened if a later step fails
+            try:
+                self.world = generate_world(world_spec(sc.world), seed=self.seed)
+                sim_config = SimConfig.model_validate({"quad": sc.quad, "rig": sc.rig.sim_config()})
+                self.sim = undo.enter_context(Simulation(sim_config, self.world, seed=self.seed))
+                self.stack_port = free_udp_port()
+                self.ap = Autopilot(
+                    self.sim,
+                    AutopilotConfig(
+                        links=[LinkConfig(name="offboard", remote_port=self.stack_port, local_port=0)],
+                        tlog_path=self.out / "flight.tlog",
+                        params={**HARNESS_AUTOPILOT_PARAMS, **sc.autopilot_params},
+                    ),
+                    seed=self.seed,
+                )
+                undo.callback(self.ap.close)
+                self.faults = CameraFaultInjector(sc.faults, self.seed, on_event=self._event)
+                for unit in (*CAMERA_UNITS, UNIT_AVOIDANCE):
+                    self.ap.register_failure_unit(unit, self._on_inject_failure)
+                self.calibration_path = self.out / "rig.yaml"
+                self.sim.rig.calibration.to_yaml(self.calibration_path)
+                self.server = undo.enter_context(FrameServer())
+                self.start_enu = np.array(self.world.start_enu_m, dtype=np.float64)
+                self.goal_enu = np.array(self.world.goal_enu_m, dtype=np.float64)
+                self.stack_argv = stack_argv(
+                    options.stack_command or sc.stack.command or default_stack_command(),
+                    mavlink_port=self.stack_port,
+                    camera_url=self.server.url,
+                    calibration=str(self.calibration_path),
+                    goal_ned=[float(x) for x in frames.enu_to_ned(self.goal_enu - self.start_enu)],
+                    mono=self.mono,
+                    seed=self.seed,
+                    altitude_m=sc.flight_altitude_m,
+                    config=sc.stack.config,
+                    baseline="straight" if sc.stack.kind == "straight" else None,
+                    extra=[*sc.stack.extra_args, *options.extra_stack_args],
+                )
+                self.stack = ManagedProcess(self.stack_argv, self.out / "stack.log", name="stack")  # not started
+                if options.record_bag:
+                    images = sc.record_images if options.record_images is None else options.record_images
+                    self._recorder = undo.enter_context(
+                        FlightRecorder(
+                            self.out, images=images, depth=images and self._record_depth,
+                            estimate_origin_enu=self.start_enu,
+                        )
+                    )
+                    if images:  # the stack's refined depth and weights of every frame, beside the cameras
+                        self.server.on_view = self._recorder.add_view
+            except (HilError, VehicleError, ValueError, OSError) as exc:
+                raise FlightSetupError(f"{sc.name} (seed {self.seed}): cannot set up the flight: {exc}") from exc
+            undo.pop_all()  # built: from here on run() owns the release
 
     @property
     def _record_depth(self) -> bool:
         if self.sc.record_depth is not None:
             return self.sc.record_depth
-        return (self.opt.mono or self.sc.stack.mono) == "oracle"
+        return self.mono == "oracle"
 
     # ---------------------------------------------------------------- events
     def _event(self, t_ns: int, kind: str, text: str) -> None:
-        self.events.append((t_ns, kind, text))
+        self.tally.events.append((t_ns, kind, text))
         if self._recorder is not None:
             self._recorder.add_event(t_ns, kind, text)
 
@@ -252,7 +315,7 @@ class Flight:
         for m in msgs:
             mtype = m.get_type()
             if mtype == "SET_POSITION_TARGET_LOCAL_NED":
-                self.commands += 1
+                self.tally.commands += 1
                 self._setpoint_ms_seen.add(int(m.time_boot_ms))
                 if self._recorder is not None:
                     self._recorder.add_command(
@@ -268,7 +331,7 @@ class Flight:
                     )
             elif mtype == "NAMED_VALUE_FLOAT":
                 name, tv, _value = named_value(m)
-                self.stack_values.setdefault(name, []).append((tv, float(m.value)))
+                self.tally.stack_values.setdefault(name, []).append((tv, float(m.value)))
                 if self._recorder is not None:
                     self._recorder.add_stack_value(tv, name, float(m.value))
             elif mtype == "STATUSTEXT":
@@ -288,7 +351,7 @@ class Flight:
 
     def _render_frame_set(self, seq: int) -> list[Image]:
         frame = self.sim.rig.render(self.sim)
-        want_depth = (self.opt.mono or self.sc.stack.mono) == "oracle"
+        want_depth = self.mono == "oracle"
         imgs = [Image(CAM_LEFT, ENC_RGB8, frame.left.rgb), Image(CAM_RIGHT, ENC_RGB8, frame.right.rgb)]
         if want_depth:
             imgs += [
@@ -310,22 +373,31 @@ class Flight:
 
     # ---------------------------------------------------------------- main loop
     def run(self) -> FlightResult:
-        wall0 = time.monotonic()
+        """Start the stack, fly until an end rule holds, release everything; the result says
+        what happened (a harness error ends the flight and is in its summary)."""
         error: str | None = None
         try:
-            self._build()
-            self.stack.start()
-            self.server.wait_for_client(self.opt.startup_timeout_s, alive=self.stack.alive)
-            self._event(self.sim.time_ns, "stack_ready", "stack connected to the frame server")
+            self._start_stack()
             self._loop()
         except HilError as exc:
             error = str(exc)
-            t = self.sim.time_ns if hasattr(self, "sim") else 0
-            self.events.append((t, "error", error))
+            self.tally.events.append((self.sim.time_ns, "error", error))
         finally:
-            wall = time.monotonic() - wall0
+            wall = time.monotonic() - self._wall0
             self._teardown()
         return self._finish(wall, error)
+
+    def _start_stack(self) -> None:
+        """Start the stack and wait for it to connect; a stack that dies or never connects is
+        an error that names its exit code and its log."""
+        self.stack.start()
+        try:
+            self.server.wait_for_client(self.opt.startup_timeout_s, alive=self.stack.alive)
+        except FrameTransportError as exc:
+            raise StackProcessError(
+                f"{exc} (exit code {self.stack.returncode}; its output: {self.stack.log_path})"
+            ) from exc
+        self._event(self.sim.time_ns, "stack_ready", "stack connected to the frame server")
 
     def _loop(self) -> None:
         """Tick the simulation until an end rule holds; each tick: faults on the stack process,
@@ -356,7 +428,7 @@ class Flight:
                 break
             if self.opt.progress is not None and st.tick % 240 == 0:
                 self.opt.progress(sim.time_ns / st.duration_ns)
-        self.sim_end_ns = sim.time_ns
+        self.tally.sim_end_ns = sim.time_ns
 
     def _process_faults(self, t: int) -> None:
         """The scenario's faults on the stack process itself (kill, hang) that are due."""
@@ -374,8 +446,8 @@ class Flight:
         up = self.stack.alive() and self.server.connected
         if not up and st.stack_gone_at is None:
             st.stack_gone_at = t
-            self.stack_exit_code = self.stack.returncode
-            self._event(t, "stack_exit", f"stack is gone (exit code {self.stack_exit_code})")
+            self.tally.stack_exit_code = self.stack.returncode
+            self._event(t, "stack_exit", f"stack is gone (exit code {self.tally.stack_exit_code})")
             st.outstanding.clear()
             st.ready.clear()
         return up
@@ -386,7 +458,7 @@ class Flight:
             return
         if stack_up:
             if st.ready:
-                self.frames_dropped += len(st.ready)
+                self.tally.frames_dropped += len(st.ready)
                 st.ready.clear()
             st.ready.append((st.seq, t, self._render_frame_set(st.seq)))
             st.seq += 1
@@ -424,7 +496,7 @@ class Flight:
         record rate."""
         for c in self.sim.collisions():
             other = c.role if c.obstacle_index is None else f"{c.role} #{c.obstacle_index}"
-            self.collisions.append((c.time_ns, [float(x) for x in c.position_enu_m], other))
+            self.tally.collisions.append((c.time_ns, [float(x) for x in c.position_enu_m], other))
             self._event(c.time_ns, "collision", f"hit {other} at {c.speed_mps:.2f} m/s")
             if self._recorder is not None:
                 self._recorder.add_collision(c.time_ns, c.position_enu_m, other)
@@ -436,7 +508,7 @@ class Flight:
         """The end rules: a collision (when the scenario stops on one), landed for a while after
         flying, the stack gone for a while, or (campaigns) the goal reached a while ago."""
         now, ap = self.sim.time_ns, self.ap
-        if self.collisions and self.sc.stop_on_collision:
+        if self.tally.collisions and self.sc.stop_on_collision:
             return True
         if ap.armed:
             st.was_armed = True
@@ -447,7 +519,7 @@ class Flight:
         if st.stack_gone_at is not None and now - st.stack_gone_at > AFTER_STACK_EXIT_S * 1e9:
             return True
         after = self.opt.end_after_goal_s
-        if after is not None and self.goal_time_ns is not None and now - self.goal_time_ns > after * 1e9:
+        if after is not None and self.tally.goal_time_ns is not None and now - self.tally.goal_time_ns > after * 1e9:
             self._event(now, "end", f"{after:.1f} s after the goal: outcome decided")
             return True
         return False
@@ -461,14 +533,14 @@ class Flight:
         except FrameTransportError as exc:
             self._event(self.sim.time_ns, "stack_lost", str(exc))
             return False
-        self.frames_sent += 1
+        self.tally.frames_sent += 1
         return True
 
     def _count_ack(self, answered: bool) -> None:
         if answered:
-            self.answered += 1
+            self.tally.answered += 1
         else:
-            self.frames_skipped += 1
+            self.tally.frames_skipped += 1
 
     def _gate(self, item: tuple[int, int, int]) -> bool:
         """Wait for the ack of one frame at its gate; False when the stack is gone or hung."""
@@ -515,10 +587,10 @@ class Flight:
         pos = np.asarray(st.position_enu_m, dtype=float)
         vel = np.asarray(st.velocity_enu_mps, dtype=float)
         quat = np.asarray(st.quat_xyzw, dtype=float)
-        self.digest.add(self.sim.time_ns, pos, vel, quat)
+        self.tally.digest.add(self.sim.time_ns, pos, vel, quat)
         horiz = float(np.linalg.norm((pos - self.goal_enu)[:2]))
-        if self.goal_time_ns is None and horiz <= self.sc.goal_radius_m:
-            self.goal_time_ns = self.sim.time_ns
+        if self.tally.goal_time_ns is None and horiz <= self.sc.goal_radius_m:
+            self.tally.goal_time_ns = self.sim.time_ns
             self._event(self.sim.time_ns, "goal", f"within {self.sc.goal_radius_m} m of the goal")
         if self._recorder is not None:
             est = self.ap.estimate
@@ -535,57 +607,40 @@ class Flight:
 
     # ---------------------------------------------------------------- teardown
     def _teardown(self) -> None:
-        if hasattr(self, "server"):
+        """Tell the stack the flight is over, stop it, close the frame server, the autopilot
+        (tlog, links) and the simulation; each step runs even if an earlier one raised."""
+        with contextlib.ExitStack() as release:
+            release.callback(self.sim.close)
+            release.callback(self.ap.close)
+            release.callback(self._drain_autopilot_events)
+            release.callback(self.server.close)
             self.server.send_end()
-        if hasattr(self, "stack"):
-            code = self.stack.wait(2.0) if self.stack.alive() else self.stack.returncode
-            if code is None:
-                code = self.stack.stop(timeout_s=3.0)
-            if self.stack_exit_code is None:
-                self.stack_exit_code = code
-        if hasattr(self, "server"):
-            self.server.close()
-        if hasattr(self, "ap"):
-            self._drain_autopilot_events()
-            self.ap.close()
+            if self.stack.alive():  # give it a moment to exit on its own after the end
+                self.stack.wait(2.0)
+            code = self.stack.stop(timeout_s=3.0)  # also after an exit of its own: closes its log
+            if self.tally.stack_exit_code is None:
+                self.tally.stack_exit_code = code
 
     def _finish(self, wall_s: float, error: str | None) -> FlightResult:
-        sim_s = getattr(self, "sim_end_ns", 0) / 1e9
-        lat = [v for _t, v in self.stack_values.get("lat_ms", [])]
-        summary: dict[str, Any] = {
-            "scenario": self.sc.name,
-            "seed": self.seed,
-            "stack_command": shlex.join(getattr(self, "stack_argv", [])),
-            "success": bool(self.goal_time_ns is not None and not self.collisions and error is None),
-            "collision": bool(self.collisions),
-            "collisions": len(self.collisions),
-            "goal_reached": self.goal_time_ns is not None,
-            "time_to_goal_s": None if self.goal_time_ns is None else self.goal_time_ns / 1e9,
-            "sim_time_s": sim_s,
-            "wall_time_s": wall_s,
-            "real_time_factor": sim_s / wall_s if wall_s > 0 else math.nan,
-            "frames_sent": self.frames_sent,
-            "frames_answered": self.answered,
-            "frames_skipped": self.frames_skipped,
-            "frames_dropped": self.frames_dropped,
-            "setpoints": self.commands,
-            "stack_latency_p50_ms": float(np.percentile(lat, 50)) if lat else None,
-            "stack_latency_p95_ms": float(np.percentile(lat, 95)) if lat else None,
-            "stack_exit_code": self.stack_exit_code,
-            "trajectory_digest": self.digest.hexdigest(),
-            "start_enu": [float(x) for x in getattr(self, "start_enu", [])],
-            "goal_enu": [float(x) for x in getattr(self, "goal_enu", [])],
-            "goal_radius_m": self.sc.goal_radius_m,
-            "error": error,
-        }
+        summary = _summary(
+            self.sc, self.seed, self.tally, wall_s=wall_s, error=error,
+            stack_argv=self.stack_argv, start_enu=self.start_enu, goal_enu=self.goal_enu,
+        )
         record = None
         if self._recorder is not None:
             record = self._recorder.close(summary)
-        return FlightResult(
-            summary=summary, out_dir=self.out, record=record, world=getattr(self, "world", None)
-        )
+        return FlightResult(summary=summary, out_dir=self.out, record=record, world=self.world)
 
 
 def fly(scenario: Scenario, options: FlightOptions) -> FlightResult:
-    """Fly one scenario; never raises for a failed flight (the summary says what happened)."""
-    return Flight(scenario, options).run()
+    """Fly one scenario; never raises for a failed flight (the summary says what happened,
+    also when the flight could not be set up). Raises HilError only for a report folder it
+    must not clear."""
+    wall0 = time.monotonic()
+    try:
+        flight = Flight(scenario, options)
+    except FlightSetupError as exc:
+        seed = scenario.seed if options.seed is None else options.seed
+        summary = _summary(scenario, seed, _Tally(), wall_s=time.monotonic() - wall0, error=str(exc))
+        return FlightResult(summary=summary, out_dir=options.out_dir)
+    return flight.run()
