@@ -23,6 +23,15 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+def check_name(name: str, what: str, forbidden: str = "/\\ ") -> str:
+    """A name that becomes part of a folder or a test id: non-empty, with none of ``forbidden``
+    (by default spaces and slashes)."""
+    if not name or any(c in name for c in forbidden):
+        shown = " ".join(repr(c) for c in forbidden)
+        raise ValueError(f"a {what} name is non-empty and has none of {shown}, got {name!r}")
+    return name
+
+
 RIG_PRESETS = ("sim", "flight", "forward")
 
 
@@ -147,9 +156,7 @@ class Scenario(_Strict):
     @field_validator("name")
     @classmethod
     def _name(cls, v: str) -> str:
-        if not v or any(c in v for c in "/\\ "):
-            raise ValueError("a scenario name is non-empty with no spaces or slashes")
-        return v
+        return check_name(v, "scenario")
 
     @model_validator(mode="after")
     def _one_vehicle(self) -> Scenario:

@@ -18,6 +18,7 @@ from hil.scenario import (
     REPO_ROOT,
     PassCriteria,
     Scenario,
+    check_name,
     load_scenario,
     scenario_from_dict,
     with_rig_vehicle,
@@ -64,9 +65,7 @@ class AcceptanceCheck(_Strict):
     @field_validator("name")
     @classmethod
     def _name(cls, v: str) -> str:
-        if not v or any(c in v for c in "/\\ []"):
-            raise ValueError("a check name is non-empty, without spaces, slashes or brackets")
-        return v
+        return check_name(v, "check", "/\\ []")  # no brackets: JUnit names are NAME[seed=N]
 
 
 class AcceptanceProfile(_Strict):

@@ -1,9 +1,11 @@
 import re
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from hil.errors import ScenarioError
-from hil.scenario import list_scenarios, load_scenario, scenario_from_dict, world_spec
+from hil.scenario import check_name, list_scenarios, load_scenario, scenario_from_dict, world_spec
 
 REQUIRED = {
     "open_field", "forest_25x25", "forest_100x100", "forest_dense", "obstacle_3d",
@@ -71,3 +73,13 @@ def test_unknown_scenario_name_lists_known():
 def test_fault_timeline_validated():
     with pytest.raises(ScenarioError, match=re.escape("<dict>: faults.0.kind: ")):
         scenario_from_dict({"name": "x", "world": {"preset": "open"}, "faults": [{"at_s": 1, "kind": "melt"}]})
+
+
+@given(st.text(max_size=12), st.sampled_from(["/\\ ", "/\\ []"]))
+def test_check_name_accepts_exactly_the_names_without_the_forbidden_characters(name: str, forbidden: str) -> None:
+    ok = bool(name) and not set(name) & set(forbidden)
+    if ok:
+        assert check_name(name, "thing", forbidden) == name
+    else:
+        with pytest.raises(ValueError, match="a thing name is non-empty"):
+            check_name(name, "thing", forbidden)
