@@ -1,5 +1,7 @@
 """The stack's config and calibration files fail as the harness's do: ``FILE: key.path: ...``.
 
+The test of unreadable files covers both sides' loaders.
+
 avoidance.configfile is the stack's copy of vehicle.config's loader (the stack may not import
 vehicle/); the last test holds the two to the same message for the same mistake.
 """
@@ -17,7 +19,14 @@ from avoidance import configfile
 from avoidance.calibration import RigCalibration, load_calibration
 from avoidance.config import StackConfig, load_config
 from avoidance.errors import CalibrationError, ConfigError
+from hil.acceptance.profile import AcceptanceProfileError, load_profile
+from hil.autopilot.config import AutopilotConfig
+from hil.autopilot.errors import AutopilotConfigError
+from hil.errors import ScenarioError
+from hil.scenario import load_scenario
 from vehicle import config as vehicle_config
+from vehicle.errors import ConfigError as VehicleConfigError
+from vehicle.worlds import WorldSpec
 
 
 def _line(err: BaseException, prefix: str) -> str:
@@ -27,22 +36,24 @@ def _line(err: BaseException, prefix: str) -> str:
     return line
 
 
-def test_config_unknown_key_lists_the_keys_of_its_block(tmp_path: Path) -> None:
+def _config_error_line(tmp_path: Path, text: str, key: str) -> str:
+    """The line of load_config's error about ``key`` for a config file holding ``text``."""
     bad = tmp_path / "c.yaml"
-    bad.write_text("avoid: {d_c_m: 2.0, v_maxx: 3}\n")
+    bad.write_text(text)
     with pytest.raises(ConfigError) as e:
         load_config(bad)
-    line = _line(e.value, f"{bad}: avoid.v_maxx: unknown key; expected one of: ")
+    return _line(e.value, f"{bad}: {key}: ")
+
+
+def test_config_unknown_key_lists_the_keys_of_its_block(tmp_path: Path) -> None:
+    line = _config_error_line(tmp_path, "avoid: {d_c_m: 2.0, v_maxx: 3}\n", "avoid.v_maxx")
+    assert ": avoid.v_maxx: unknown key; expected one of: " in line, line
     assert "v_max_mps" in line.split("expected one of: ")[1].split(", "), line
     assert line.endswith("(got 3)")
 
 
 def test_config_wrong_value_says_what_was_expected(tmp_path: Path) -> None:
-    bad = tmp_path / "c.yaml"
-    bad.write_text("mavlink: {source_component: lots}\n")
-    with pytest.raises(ConfigError) as e:
-        load_config(bad)
-    line = _line(e.value, f"{bad}: mavlink.source_component: ")
+    line = _config_error_line(tmp_path, "mavlink: {source_component: lots}\n", "mavlink.source_component")
     assert re.search(r"valid integer.*\(got 'lots'\)$", line), line
 
 
@@ -56,11 +67,23 @@ def test_calibration_errors_name_file_and_key(tmp_path: Path) -> None:
     assert "greater than" in line and line.endswith("(got -1)"), line
 
 
-@pytest.mark.parametrize(("load", "error"), [(load_config, ConfigError), (load_calibration, CalibrationError)])
+# Both sides' loaders: (load, its error, what it says of a file that does not exist). The
+# harness's named files (scenarios, profiles) are looked up by name or path first.
+LOADERS = [
+    (load_config, ConfigError, "cannot read"),
+    (load_calibration, CalibrationError, "cannot read"),
+    (load_scenario, ScenarioError, "no such scenario file"),
+    (load_profile, AcceptanceProfileError, "no such acceptance profile file"),
+    (AutopilotConfig.from_yaml, AutopilotConfigError, "cannot read"),
+    (WorldSpec.from_yaml, VehicleConfigError, "cannot read"),
+]
+
+
+@pytest.mark.parametrize(("load", "error", "missing"), LOADERS)
 def test_unreadable_files_are_named(tmp_path: Path, load: Callable[[Path], object],
-                                   error: type[Exception]) -> None:
+                                   error: type[Exception], missing: str) -> None:
     bad = tmp_path / "bad.yaml"
-    with pytest.raises(error, match=re.escape(f"{bad}: cannot read")):
+    with pytest.raises(error, match=re.escape(f"{bad}: {missing}")):
         load(bad)
     bad.write_text("a: [1\n")
     with pytest.raises(error, match=re.escape(f"{bad}: not valid YAML")):

@@ -2,7 +2,8 @@
 
 Scenarios, acceptance profiles, the autopilot config and the vehicle's presets are read through
 vehicle.config's one loader; each case below writes a file with one mistake and checks the
-message names the file, the full key and what was expected there.
+message names the file, the full key and what was expected there. Unreadable files, of both
+sides, are tested in tests/unit/avoidance/test_configfile.py.
 """
 
 from __future__ import annotations
@@ -61,14 +62,3 @@ def test_a_mistake_names_file_key_and_expectation(tmp_path: Path, load: Callable
     line = next((ln for ln in lines if ln.startswith(f"{f}: {key}: ")), None)
     assert line is not None, lines
     assert re.search(expected, line), line
-
-
-@pytest.mark.parametrize("load", [load_scenario, load_profile, AutopilotConfig.from_yaml, WorldSpec.from_yaml])
-def test_unreadable_files_are_named(tmp_path: Path, load: Callable[[Path], Any]) -> None:
-    bad = tmp_path / "bad.yaml"
-    bad.write_text("a: [1\n")
-    with pytest.raises(Exception, match=re.escape(f"{bad}: not valid YAML")):
-        load(bad)
-    bad.write_text("- 1\n- 2\n")
-    with pytest.raises(Exception, match=re.escape(f"{bad}: expected a mapping of keys at the top level, got list")):
-        load(bad)

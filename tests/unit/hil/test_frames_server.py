@@ -2,6 +2,7 @@ import socket
 
 import numpy as np
 import pytest
+from hil_socket_read import read_exact
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -9,21 +10,12 @@ from hil import frames_server as fs
 from hil.errors import FrameTransportError
 
 
-def _read_exact(sock: socket.socket, n: int) -> bytes:
-    buf = b""
-    while len(buf) < n:
-        chunk = sock.recv(n - len(buf))
-        assert chunk, "closed early"
-        buf += chunk
-    return buf
-
-
 def _read_set(sock: socket.socket):
     images = []
     while True:
-        magic, _v, cam, enc, flags, seq, t_ns, w, h, n = fs.unpack_header(_read_exact(sock, fs.HEADER_SIZE))
+        magic, _v, cam, enc, flags, seq, t_ns, w, h, n = fs.unpack_header(read_exact(sock, fs.HEADER_SIZE))
         assert magic == fs.MAGIC_FRAME
-        payload = _read_exact(sock, n)
+        payload = read_exact(sock, n)
         images.append((cam, enc, seq, t_ns, w, h, payload))
         if flags & fs.FLAG_LAST:
             return images

@@ -12,6 +12,7 @@ import socket
 
 import numpy as np
 import pytest
+from hil_socket_read import read_exact
 
 from avoidance.camera import wire
 from avoidance.camera.tcp import TcpFrameSource
@@ -31,15 +32,6 @@ def _images(seed: int, h: int = 5, w: int = 7) -> list[fs.Image]:
         fs.Image(fs.CAM_LEFT, fs.ENC_DEPTH32F, depth),
         fs.Image(fs.CAM_RIGHT, fs.ENC_DEPTH32F, depth[::-1].copy()),
     ]
-
-
-def _read_exact(sock: socket.socket, n: int) -> bytes:
-    buf = b""
-    while len(buf) < n:
-        chunk = sock.recv(n - len(buf))
-        assert chunk, "closed early"
-        buf += chunk
-    return buf
 
 
 @pytest.fixture
@@ -76,7 +68,7 @@ def test_harness_frame_set_is_the_stack_encoders_bytes(pair, n_images: int) -> N
     seq, t_ns = 2**40 + 17, 987_654_321_012
     images = _images(n_images)[:n_images]
     server.send_frame_set(seq, t_ns, images)
-    sent = _read_exact(client, server.bytes_sent)
+    sent = read_exact(client, server.bytes_sent)
     expected = b"".join(
         wire.encode_image(img.camera_id, img.encoding, seq, img.capture_time_ns or t_ns, img.data,
                           last=i == len(images) - 1)
@@ -111,10 +103,10 @@ def test_stack_encoded_images_read_back_by_the_harness() -> None:
 def test_image_less_set_and_end_of_stream(pair) -> None:
     server, client = pair
     server.send_frame_set(5, 77, [])
-    hd = wire.unpack_header(_read_exact(client, wire.HEADER_SIZE))
+    hd = wire.unpack_header(read_exact(client, wire.HEADER_SIZE))
     assert (hd.magic, hd.seq, hd.capture_time_ns, hd.payload_len, hd.last) == (wire.MAGIC_FRAME, 5, 77, 0, True)
     server.send_end()
-    assert _read_exact(client, wire.HEADER_SIZE) == wire.encode_end()
+    assert read_exact(client, wire.HEADER_SIZE) == wire.encode_end()
 
 
 @pytest.mark.parametrize("answered", [True, False])
@@ -165,7 +157,7 @@ def test_stack_views_read_back_by_the_harness(pair) -> None:
     views[0][2].flat[:3] = [np.nan, np.inf, -0.0]
     # the harness asks for the view on every image of a set while on_view is set
     server.send_frame_set(4, 40, _images(6)[:2])
-    sent = _read_exact(client, server.bytes_sent)
+    sent = read_exact(client, server.bytes_sent)
     hd = wire.unpack_header(sent[: wire.HEADER_SIZE])
     assert hd.flags & wire.FLAG_WANT_VIEW and not hd.last
     client.sendall(b"".join(wire.encode_view(cam, kind, 4, 40, data) for cam, kind, data in views)
