@@ -68,6 +68,17 @@ class _FrameContext:
 
 
 class StackApp:
+    """The avoidance mission on the drone: wait for the autopilot and its estimate, arm, take
+    off, warm up, fly to the goal avoiding obstacles, land.
+
+    Owns the mission phase, the perception pipeline (depth, refinement, steering) and the
+    camera-health monitor; drives the camera source (one ack per frame set) and the offboard
+    client. Its clock is the capture time of the frame it handles (the autopilot's clock when
+    no frame comes); wall time only bounds start-up waits. It must not touch the autopilot's
+    state other than through MAVLink commands and setpoints, nor read anything of the
+    harness: the same code flies the real drone.
+    """
+
     def __init__(
         self,
         cfg: StackConfig,

@@ -54,6 +54,11 @@ AFTER_STACK_EXIT_S = 30.0
 
 @dataclass
 class FlightOptions:
+    """How to fly a scenario, beyond the scenario itself: where the report goes, the seed (None:
+    the scenario's), the stack's command line and mono source (None: the scenario's), lockstep
+    or real time, the runner's wall-clock watchdogs (the only wall-clock limits), what to
+    record, and when to stop. Options never change the world or the vehicle."""
+
     out_dir: Path
     seed: int | None = None
     stack_command: list[str] | None = None
