@@ -43,6 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="oracle depth without distortion or noise and no refinement (the controller's upper bound)")
     p.add_argument("--weights", type=Path, default=None, metavar="PATH",
                    help="CNN weights file (overrides the config; default: the shipped weights)")
+    p.add_argument("--cnn-backend", choices=("torch", "onnx"), default=None,
+                   help="what runs the CNN: torch or ONNX Runtime (overrides mono.backend)")
     p.add_argument("--version", action="version", version=__version__, help="print the stack version and exit")
     return p
 
@@ -58,9 +60,12 @@ def _altitude(text: str) -> float:
 
 
 def apply_overrides(cfg: StackConfig, args: argparse.Namespace) -> StackConfig:
-    """The command line's overrides of the config (--mono, --weights, --altitude, --oracle-perfect)."""
+    """The command line's overrides of the config (--mono, --cnn-backend, --weights, --altitude,
+    --oracle-perfect)."""
     if args.mono is not None:
         cfg = cfg.model_copy(update={"mono": cfg.mono.model_copy(update={"estimator": args.mono})})
+    if getattr(args, "cnn_backend", None) is not None:
+        cfg = cfg.model_copy(update={"mono": cfg.mono.model_copy(update={"backend": args.cnn_backend})})
     if getattr(args, "weights", None) is not None:
         if not Path(args.weights).is_file():
             raise ConfigError(f"--weights {args.weights}: no such file")
@@ -105,7 +110,8 @@ def run(argv: Sequence[str] | None = None) -> int:
         source = open_source(args.camera)
         app = StackApp(cfg, undistort.pinhole, undistort.wrap(source), client, mono, args.goal, baseline=args.baseline)
         log.info(
-            "avoidance-stack %s: altitude %.2f m, mono %s%s%s", __version__, cfg.avoid.altitude_m, cfg.mono.estimator,
+            "avoidance-stack %s: altitude %.2f m, mono %s%s%s%s", __version__, cfg.avoid.altitude_m, cfg.mono.estimator,
+            f" ({cfg.mono.backend})" if cfg.mono.estimator == "cnn" else "",
             " (perfect)" if args.oracle_perfect else "", f", baseline {args.baseline}" if args.baseline else "",
         )
         result = app.run()

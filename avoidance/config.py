@@ -33,12 +33,26 @@ class OracleConfig(_Strict):
 
 
 class MonoConfig(_Strict):
+    """Where mono depth comes from: the CNN (run by torch or ONNX Runtime) or the depth oracle."""
+
     estimator: Literal["oracle", "cnn"] = "oracle"
     weights: Path | None = Field(default=None, description="CNN weights (None: the package default)")
+    backend: Literal["torch", "onnx"] = Field(
+        default="torch",
+        description=(
+            "what runs the CNN: torch, or ONNX Runtime (the project's onnx extra; the network is "
+            "exported from the weights at start and cached; same pre/post-processing, float32)"
+        ),
+    )
+    onnx_cache_dir: Path | None = Field(
+        default=None,
+        description="cache of the exported network (None: $XDG_CACHE_HOME/wide-stereo-hil/depthnet-onnx)",
+    )
     cnn_threads: int = Field(
         default=1, ge=1, le=64,
         description=(
-            "torch threads of the CNN, fixed so results do not depend on OMP_NUM_THREADS (determinism); "
+            "threads of the CNN (torch's, or ONNX Runtime's intra-op threads), fixed so results do not "
+            "depend on OMP_NUM_THREADS (determinism); "
             "1 is the fastest in the loop on 2 cores, where the harness (or a second flight) needs the other"
         ),
     )

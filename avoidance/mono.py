@@ -63,11 +63,21 @@ class OracleDepthEstimator:
 
 
 class CnnMonoDepth:
-    """Adapter from ``avoidance.depthnet.estimator.CnnDepthEstimator`` to the interface."""
+    """Adapter from ``avoidance.depthnet.estimator.CnnDepthEstimator`` to the interface;
+    ``backend`` ``"onnx"`` runs the network with ONNX Runtime (avoidance/depthnet/onnx_backend.py)."""
 
     name = "cnn"
 
-    def __init__(self, weights_path: Path | None = None, threads: int = 2) -> None:
+    def __init__(
+        self,
+        weights_path: Path | None = None,
+        threads: int = 2,
+        backend: str = "torch",
+        onnx_cache_dir: Path | None = None,
+    ) -> None:
+        if backend not in ("torch", "onnx"):
+            raise MonoDepthError(f"mono.backend: unknown backend '{backend}' (expected torch or onnx)")
+        self.backend = backend
         try:
             import torch
 
@@ -85,9 +95,21 @@ class CnnMonoDepth:
                 "install the depth network or run with --mono oracle"
             ) from exc
         try:
-            self._net = CnnDepthEstimator(weights_path=weights_path)
+            if backend == "onnx":
+                from avoidance.depthnet.onnx_backend import OnnxBackendError, OnnxDepthEstimator
+
+                try:
+                    self._net: CnnDepthEstimator = OnnxDepthEstimator(
+                        weights_path=weights_path, threads=threads, cache_dir=onnx_cache_dir
+                    )
+                except OnnxBackendError as exc:  # no runtime, or no export: not the weights' fault
+                    raise MonoDepthError(f"mono=cnn: {exc}") from exc
+            else:
+                self._net = CnnDepthEstimator(weights_path=weights_path)
+        except MonoDepthError:
+            raise
         except Exception as exc:  # wrap whatever the network raises while loading
-            raise MonoDepthError(f"mono=cnn: cannot load weights {weights_path}: {exc}") from exc
+            raise MonoDepthError(f"mono=cnn ({backend}): cannot load weights {weights_path}: {exc}") from exc
 
     def estimate(
         self, rgb: Mapping[int, np.ndarray], depth: Mapping[int, np.ndarray] | None
@@ -101,5 +123,5 @@ def make_estimator(cfg: MonoConfig, seed: int = 0) -> MonoDepthEstimator:
     if cfg.estimator == "oracle":
         return OracleDepthEstimator(cfg.oracle, seed=seed)
     if cfg.estimator == "cnn":
-        return CnnMonoDepth(cfg.weights, threads=cfg.cnn_threads)
+        return CnnMonoDepth(cfg.weights, threads=cfg.cnn_threads, backend=cfg.backend, onnx_cache_dir=cfg.onnx_cache_dir)
     raise MonoDepthError(f"mono.estimator: unknown estimator '{cfg.estimator}' (expected oracle or cnn)")
