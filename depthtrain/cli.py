@@ -89,7 +89,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     report = run_evaluation(Path(args.run_dir), Path(args.weights) if args.weights else None,
                             Path(args.doc) if args.doc else None, log=_log, threads=args.threads,
-                            conv_weights=Path(args.conv_weights) if args.conv_weights else None)
+                            conv_weights=Path(args.conv_weights) if args.conv_weights else None,
+                            config=Path(args.config) if args.config else None)
     print(json.dumps(report, indent=1))
     return 0
 
@@ -127,6 +128,9 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--threads", type=int, default=2)
     e.add_argument("--conv-weights", default=None,
                    help="3x3-conv-decoder checkpoint (default RUN_DIR/depthnet_small_conv.pt)")
+    e.add_argument("--config", default=None,
+                   help="stack config YAML of the refinement (default: fixtures/avoidance/default.yaml, "
+                        "the file the stack flies with)")
     e.set_defaults(func=cmd_eval)
     args = ap.parse_args(argv)
     return int(args.func(args))

@@ -12,6 +12,7 @@ decoder cost table (depthtrain.cost). Written as markdown to docs/depth.md.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import platform
 import time
@@ -22,6 +23,7 @@ import numpy as np
 import torch
 
 from avoidance.calibration import RigCalibration, load_calibration
+from avoidance.config import DEFAULT_CONFIG_PATH, StackConfig, load_config
 from avoidance.depthnet.checkpoint import default_weights_path
 from avoidance.depthnet.estimator import CnnDepthEstimator
 from avoidance.depthnet.metrics import DepthMetrics, depth_metrics, mean_metrics
@@ -103,15 +105,22 @@ def _pair_indices(data: DepthSet, p: int) -> np.ndarray:
     return idx[np.argsort(data.camera[idx])]
 
 
+def flying_config(path: Path | None = None) -> StackConfig:
+    """The stack config Table II is measured with: the file the stack flies with
+    (fixtures/avoidance/default.yaml unless ``path``), read by the stack's own loader."""
+    return load_config(path)
+
+
 def evaluate_set(
     data: DepthSet, estimator: CnnDepthEstimator | None, rig: RigGeometry | RigCalibration,
-    refine: bool,
+    refine: bool, cfg: StackConfig,
 ) -> dict[str, object]:
-    """Per-image mean metrics over a set of pairs; estimator None -> median baseline."""
+    """Per-image mean metrics over a set of pairs; estimator None -> median baseline. ``cfg``:
+    the stack config of the refinement (normally :func:`flying_config`)."""
     mono_m: list[DepthMetrics] = []
     ref_m: list[DepthMetrics] = []
     ideal_m: list[DepthMetrics] = []
-    refiner = StackRefiner(rig) if refine and estimator is not None else None
+    refiner = StackRefiner(rig, cfg) if refine and estimator is not None else None
     for p in sorted(set(data.pair.tolist())):
         idx = _pair_indices(data, p)
         gts = [data.depth[i] for i in idx]
@@ -149,9 +158,13 @@ def time_pair_ms(est: CnnDepthEstimator, width: int, height: int, reps: int = 30
 def run_evaluation(
     run_dir: Path, weights: Path | None, doc: Path | None, log: Callable[[str], None] = print,
     threads: int = 2, harness: bool = True, conv_weights: Path | None = None,
+    config: Path | None = None,
 ) -> dict[str, object]:
-    """Everything in docs/depth.md; ``harness`` False leaves out the vehicle/-rendered set."""
+    """Everything in docs/depth.md; ``harness`` False leaves out the vehicle/-rendered set;
+    ``config``: the stack config file (default: the one the stack flies with)."""
     torch.set_num_threads(threads)
+    cfg_path = config or DEFAULT_CONFIG_PATH
+    stack_cfg = flying_config(cfg_path)
     weights = weights or default_weights_path()
     conv_w = conv_weights or run_dir / "depthnet_small_conv.pt"
     models: dict[str, CnnDepthEstimator | None] = {"ours": CnnDepthEstimator(weights)}
@@ -164,7 +177,12 @@ def run_evaluation(
     report: dict[str, object] = {"weights": str(weights), "conv_weights": str(conv_w),
                                  "max_depth_m": MAX_DEPTH_M,
                                  "meta": models["ours"].meta if models["ours"] else {},
-                                 "conv_meta": conv_est.meta if conv_est is not None else {}}
+                                 "conv_meta": conv_est.meta if conv_est is not None else {},
+                                 "config": _repo_relative(cfg_path),
+                                 "config_sha256": hashlib.sha256(cfg_path.read_bytes()).hexdigest()[:12],
+                                 "refine_config": stack_cfg.refine.model_dump(mode="json"),
+                                 "stereo_config": stack_cfg.stereo.model_dump(mode="json"),
+                                 "superpixels_config": stack_cfg.superpixels.model_dump(mode="json")}
     tables: dict[str, object] = {}
     for w, h in ((160, 120), (320, 240)):
         gen = GenConfig(width=w, height=h)
@@ -179,7 +197,7 @@ def run_evaluation(
             res[split] = {}
             for name, est in models.items():
                 t0 = time.perf_counter()
-                r = evaluate_set(data, est, rig, refine=True)
+                r = evaluate_set(data, est, rig, refine=True, cfg=stack_cfg)
                 res[split][name] = r  # type: ignore[index]
                 log(f"{w}x{h} {split} {name}: {json.dumps(r)} ({time.perf_counter() - t0:.0f}s)")
         tables[f"{w}x{h}"] = res
@@ -204,6 +222,13 @@ def run_evaluation(
         doc.write_text(render_markdown(report))
         log(f"wrote {doc}")
     return report
+
+
+def _repo_relative(p: Path) -> str:
+    try:
+        return str(p.resolve().relative_to(DEFAULT_CONFIG_PATH.parents[2]))
+    except ValueError:
+        return str(p)
 
 
 def _row(name: str, cells: list[dict[str, float]]) -> str:
@@ -251,6 +276,10 @@ def render_markdown(rep: dict[str, object]) -> str:
         "dw3x3, pw1x1, sigmoid gate; or the 3x3-conv layer), scaling block (sigmoid-normalised "
         "depth x per-image scale regressed from pooled features). The 3x3-conv row's weights and "
         f"data: {json.dumps(rep.get('conv_meta', {}))}" + _same_data_note(rep) + ".",
+        "",
+        f"Stack config: `{rep.get('config')}` (sha256 {rep.get('config_sha256')}), read by the stack's "
+        "own loader (avoidance.config.load_config) - the file the stack flies with; its refine "
+        f"section: {json.dumps(rep.get('refine_config'))}; stereo: {json.dumps(rep.get('stereo_config'))}.",
         "",
         "\"With refinement\" = the stack's refinement (avoidance.pipeline: SGBM on the overlap "
         "strip, SLICO superpixels, reliable points, 50 % rule, OLS s/t) with a fresh state per "

@@ -43,8 +43,8 @@ class _Given:
 class StackRefiner:
     """Refine a pair's mono depth with the stack's own refinement (one rig geometry)."""
 
-    def __init__(self, rig: RigGeometry | RigCalibration, cfg: StackConfig | None = None) -> None:
-        self.cfg = cfg or StackConfig()
+    def __init__(self, rig: RigGeometry | RigCalibration, cfg: StackConfig) -> None:
+        self.cfg = cfg
         if isinstance(rig, RigCalibration):
             calib = rig
         else:

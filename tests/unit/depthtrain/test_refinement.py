@@ -5,30 +5,33 @@ from __future__ import annotations
 import numpy as np
 
 from avoidance.depthnet.metrics import depth_metrics
-from depthtrain.evaluate import evaluate_set, rig_for_split
+from depthtrain.evaluate import evaluate_set, flying_config, rig_for_split
 from depthtrain.generate import render_set
 from depthtrain.refinement import StackRefiner
 from depthtrain.scenes import RigGeometry
 
 
 def test_refinement_recovers_scale_and_offset() -> None:
-    data = render_set(["forest"], [20_001], 2, 320, 240, seed=0, name="t")
-    ref = StackRefiner(RigGeometry(width=320, height=240))
+    # the flying config (texture mask, 5 m cut, R^2 test) skips most procedural forest pairs
+    # (docs/depth.md); this world's two pairs both update
+    data = render_set(["forest"], [20_004], 2, 320, 240, seed=0, name="t")
+    ref = StackRefiner(RigGeometry(width=320, height=240), flying_config())
     gains = []
     for i in (0, 2):
         gt = (data.depth[i], data.depth[i + 1])
-        mono = tuple(np.where(g > 0, 0.5 * g + 2.0, 0.0).astype(np.float32) for g in gt)
+        ml, mr = (np.where(g > 0, 0.5 * g + 2.0, 0.0).astype(np.float32) for g in gt)
+        mono = (ml, mr)
         rl, _rr = ref.refine_pair((data.rgb[i], data.rgb[i + 1]), mono)
         before = depth_metrics(mono[0], gt[0], max_depth_m=40).abs_rel
         after = depth_metrics(rl, gt[0], max_depth_m=40).abs_rel
         gains.append(after / before)
-    assert ref.n_updated >= 1
+    assert ref.n_updated == 2
     assert min(gains) < 0.5  # distorted AbsRel ~0.2, refined a few percent
 
 
 def test_median_baseline_row_is_evaluated() -> None:
     data = render_set(["forest"], [7], 2, 64, 48, seed=0, name="t")
-    r = evaluate_set(data, None, rig_for_split("test_seen", 64, 48), refine=True)
+    r = evaluate_set(data, None, rig_for_split("test_seen", 64, 48), refine=True, cfg=flying_config())
     mono = r["mono"]
     assert isinstance(mono, dict) and 0.0 < mono["delta1"] < 1.0
     assert "refined" not in r and r["images"] == 4

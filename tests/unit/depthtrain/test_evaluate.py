@@ -1,0 +1,50 @@
+"""Table II is measured with the stack config that flies (the file and loader of python -m avoidance)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from avoidance.__main__ import apply_overrides, build_parser
+from avoidance.calibration import load_calibration
+from avoidance.config import StackConfig, load_config
+from depthtrain.evaluate import flying_config, refiner_rig
+from depthtrain.refinement import StackRefiner
+from depthtrain.scenes import RigGeometry
+from hil.runner.stack_link import stack_argv
+
+
+def _flown(config: str | None = None) -> StackConfig:
+    """The config ``python -m avoidance`` builds from the command line the harness gives it."""
+    argv = stack_argv([], mavlink_port=14540, camera_url="tcp://127.0.0.1:5760", calibration="rig.yaml",
+                      goal_ned=(0.0, 21.0), mono="cnn", seed=4, altitude_m=1.5, config=config)
+    args = build_parser().parse_args(argv)
+    return apply_overrides(load_config(args.config), args)
+
+
+def test_the_evaluation_refines_with_the_config_that_flies() -> None:
+    flown, ev = _flown(), flying_config()
+    # everything the refinement reads; only the mission's altitude comes from the command line
+    for section in ("mono", "stereo", "superpixels", "refine", "corridor"):
+        assert getattr(ev, section) == getattr(flown, section), section
+    assert ev.model_copy(update={"avoid": flown.avoid}) == flown
+    refiner = StackRefiner(RigGeometry(), ev)
+    assert refiner.pipeline.cfg.refine == flown.refine
+    assert refiner.pipeline.filter.cfg == flown.refine
+    # the defect this guards against: the code's defaults are not what flies
+    assert StackConfig().refine != flown.refine and StackConfig().stereo != flown.stereo
+
+
+def test_another_config_file_is_followed(tmp_path: Path) -> None:
+    p = tmp_path / "c.yaml"
+    p.write_text("refine: {max_depth_m: 7.5}\n")
+    assert flying_config(p).refine.max_depth_m == 7.5 == _flown(str(p)).refine.max_depth_m
+
+
+def test_harness_sets_are_refined_with_the_vehicle_calibration(tmp_path: Path) -> None:
+    from vehicle.rig import RigConfig
+
+    for res, (w, h) in (("160x120", (160, 120)), ("320x240", (320, 240))):
+        rig = refiner_rig("test_harness", w, h, tmp_path)
+        flown = RigConfig(preset="sim", resolution=res).build_calibration()  # type: ignore[arg-type]
+        flown.to_yaml(tmp_path / f"flown_{w}.yaml")
+        assert rig == load_calibration(tmp_path / f"flown_{w}.yaml")
