@@ -117,6 +117,20 @@ class RefineConfig(_Strict):
     offset_bounds_m: tuple[float, float] = (-100.0, 100.0)
     initial_scale: float = 1.0
     initial_offset_m: float = 0.0
+    points: Literal["superpixels", "pixels"] = Field(
+        default="superpixels",
+        description="superpixels: one point per reliable superpixel (the paper); pixels: every stereo pixel",
+    )
+    model: Literal["affine", "scale"] = Field(
+        default="affine",
+        description="affine: d = s d_hat + t (eq. 3); scale: s only, t held (robust median of log ratios)",
+    )
+
+    @model_validator(mode="after")
+    def _pixels_need_scale(self) -> RefineConfig:
+        if self.points == "pixels" and self.model != "scale":
+            raise ValueError("points: pixels needs model: scale (the affine fit's Theil-Sen seed is O(n^2) in points)")
+        return self
 
 
 class AvoidConfig(_Strict):

@@ -29,6 +29,21 @@ Choices where the paper is open, each tested:
   so a frame's points can be nearly uncorrelated; OLS then returns s → 0, t → mean depth
   (every depth "6 m"), which blinds the avoidance. Such a frame carries no scale
   information, so it must not move the filter.
+* ``model: scale`` (a key of its own; the default ``affine`` is eq. 3 as above): d = s·d_hat +
+  t with t held at its current value (``initial_offset_m``) and s the exponential of the median
+  of log((stereo − t) / mono) over the inliers. Far points are dropped on the mono side as
+  above (s·mono + t beyond ``max_depth_m`` for both seeds), the 50 % gate is seeded from the
+  prior's s and from this frame's median ratio (the frame's seed wins only with a quarter
+  more inliers), then re-selected with the fit itself up to 3 times. There is no R² test: one
+  parameter cannot collapse to "every depth the mean" the way the affine fit does. Why: at
+  160x120 the near stereo spans too little depth for a slope (most frames fail R² or keep
+  fewer than n superpixels), while the ratio of stereo to mono depth is measured well by a
+  few hundred pixels; with the network's output already metric, the scale alone carries most
+  of the gain (docs/depth.md: an oracle scale-only fit is as good as an oracle affine one).
+* ``points: pixels``: every pixel with a stereo value (and finite mono) is a point, without
+  the superpixel aggregation; the median is robust to SGBM's single wrong matches, which the
+  superpixel spread test exists to remove. Needs ``model: scale`` (Theil-Sen, the affine
+  fit's seed, is O(n²) in points); ``min_points`` then counts pixels.
 * First-order filter with time constant τ on capture time:
   ``x ← x + (1 − e^(−Δt/τ))·(x_new − x)``; the first accepted update initialises it. Δt is
   the time since the previous FRAME (skipped ones included), so an update after a run of
@@ -121,6 +136,8 @@ class ScaleOffsetFilter:
             self._last_ns = time_ns
         if n < self.cfg.min_points:
             return self._skip(n, 0, f"n={n} < threshold {self.cfg.min_points}")
+        if self.cfg.model == "scale":
+            return self._update_scale(x, y, n, time_ns, prev_ns)
         if float(np.ptp(x)) <= 1e-9 * float(np.max(np.abs(x))):
             return self._skip(n, 0, "degenerate: mono depths all equal")
         # far points: selected on the INDEPENDENT variable (mono mapped by the prior, or by a
@@ -177,6 +194,10 @@ class ScaleOffsetFilter:
         r2 = _r_squared(xi, yi)
         if r2 < self.cfg.min_r2:
             return self._skip(n, n_in, f"poor fit: R^2={r2:.2f} < {self.cfg.min_r2}")
+        return self._accept(s, t, n, n_in, time_ns, prev_ns)
+
+    def _accept(self, s: float, t: float, n: int, n_in: int, time_ns: int, prev_ns: int | None) -> UpdateResult:
+        """Bounds check, then the first-order filter (the first accepted update initialises)."""
         (smin, smax), (tmin, tmax) = self.cfg.scale_bounds, self.cfg.offset_bounds_m
         if not (smin <= s <= smax and tmin <= t <= tmax):
             return self._skip(n, n_in, f"fit s={s:.3g}, t={t:.3g} outside bounds")
@@ -191,6 +212,43 @@ class ScaleOffsetFilter:
             self.offset_m += a * (t - self.offset_m)
         self._last_ns = time_ns
         return UpdateResult(self.scale, self.offset_m, n, n_in, True, "updated")
+
+    def _update_scale(self, x: F64, y: F64, n: int, time_ns: int, prev_ns: int | None) -> UpdateResult:
+        """``model: scale``: s from the median log ratio, t held (module docstring)."""
+        t = self.offset_m
+        with np.errstate(all="ignore"):
+            lr = np.log(y - t) - np.log(x)
+        ok = np.isfinite(lr)
+        if int(ok.sum()) < self.cfg.min_points:
+            return self._skip(n, 0, f"n={int(ok.sum())} points above the offset < threshold {self.cfg.min_points}")
+        x, y, lr = x[ok], y[ok], lr[ok]
+        seeds = [float(np.exp(np.median(lr)))]
+        if self.initialised:
+            seeds.append(self.scale)
+        near = np.zeros(x.shape, dtype=bool)
+        for k in seeds:
+            near |= k * x + t <= self.cfg.max_depth_m
+        if int(near.sum()) < self.cfg.min_points:
+            return self._skip(n, 0, f"n={int(near.sum())} near points < threshold {self.cfg.min_points}")
+        x, y, lr = x[near], y[near], lr[near]
+
+        def gate(k: float) -> NDArray[np.bool_]:
+            return np.abs(k * x + t - y) <= self.cfg.outlier_rel * y
+
+        inl = gate(seeds[0])
+        if self.initialised:
+            g_prior = gate(self.scale)
+            if int(inl.sum()) < 1.25 * int(g_prior.sum()):
+                inl = g_prior
+        if int(inl.sum()) < self.cfg.min_points:
+            return self._skip(n, int(inl.sum()), f"inliers n={int(inl.sum())} < threshold {self.cfg.min_points}")
+        k = float(np.exp(np.median(lr[inl])))
+        for _ in range(3):
+            inl2 = gate(k)
+            if int(inl2.sum()) < self.cfg.min_points or np.array_equal(inl2, inl):
+                break
+            inl, k = inl2, float(np.exp(np.median(lr[inl2])))
+        return self._accept(k, t, n, int(inl.sum()), time_ns, prev_ns)
 
     def apply(self, mono: NDArray[np.floating]) -> NDArray[np.float32]:
         return (self.scale * np.asarray(mono, dtype=np.float32) + self.offset_m).astype(np.float32)
@@ -236,6 +294,8 @@ def reliable_points(
     The superpixel's depth variation is its stereo std/mean (cheaper than percentiles and
     as selective at the thresholds used).
     """
+    if cfg.points == "pixels":
+        return stereo_pixels(mono, stereo, cfg)
     shape = (labels.shape[0], labels.shape[1])
     mono_g, stereo_g = to_grid(mono, shape), to_grid(stereo, shape)
     # far points are dropped by the filter on the mono side (no selection on the stereo
@@ -248,3 +308,15 @@ def reliable_points(
     with np.errstate(all="ignore"):
         keep = (cnt >= 3) & (cnt >= cfg.min_coverage * np.maximum(total, 1)) & (std <= cfg.max_rel_spread * mean)
     return m_mean[keep], mean[keep]
+
+
+def stereo_pixels(mono: NDArray[np.floating], stereo: NDArray[np.floating], cfg: RefineConfig) -> tuple[F64, F64]:
+    """``points: pixels``: (mono, stereo) of every pixel with a stereo value below twice
+    ``max_depth_m`` (as for superpixels) and a finite, positive mono depth (same shape)."""
+    m = np.asarray(mono, dtype=np.float64)
+    st = np.asarray(stereo, dtype=np.float64)
+    if m.shape != st.shape:
+        raise ValueError(f"mono shape {m.shape} != stereo shape {st.shape}")
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(st) & (st > 0) & (st < 2.0 * cfg.max_depth_m) & np.isfinite(m) & (m > 0)
+    return m[valid], st[valid]

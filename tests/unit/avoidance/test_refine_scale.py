@@ -1,0 +1,96 @@
+"""The scale-only refinement (refine.model: scale) and pixel points (refine.points: pixels)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from avoidance.config import RefineConfig, load_config
+from avoidance.errors import ConfigError
+from avoidance.refine import ScaleOffsetFilter, reliable_points
+
+SCALE = RefineConfig(model="scale", points="pixels", min_points=20, max_depth_m=4.0)
+FAST = settings(max_examples=60, deadline=None)
+floats_any = st.floats(allow_nan=True, allow_infinity=True, width=64)
+
+
+def test_the_defaults_are_the_paper_s_fit_on_superpixels() -> None:
+    for cfg in (RefineConfig(), load_config().refine):
+        assert cfg.model == "affine" and cfg.points == "superpixels"
+
+
+def test_pixel_points_need_the_scale_model(tmp_path: object) -> None:
+    with pytest.raises(ValueError, match="needs model: scale"):
+        RefineConfig(points="pixels")
+    from pathlib import Path
+
+    p = Path(str(tmp_path)) / "c.yaml"
+    p.write_text("refine: {points: pixels}\n")
+    with pytest.raises(ConfigError, match="refine"):
+        load_config(p)
+
+
+@FAST
+@given(st.lists(st.tuples(floats_any, floats_any), max_size=80), st.integers(0, 10**12))
+def test_scale_filter_stays_finite_and_bounded_for_any_input(pts: list[tuple[float, float]], t_ns: int) -> None:
+    f = ScaleOffsetFilter(SCALE.model_copy(update={"min_points": 3}))
+    for k in range(3):
+        f.update(np.array([p[0] for p in pts]), np.array([p[1] for p in pts]), t_ns + k * 100_000_000)
+        assert math.isfinite(f.scale) and SCALE.scale_bounds[0] <= f.scale <= SCALE.scale_bounds[1]
+        assert f.offset_m == SCALE.initial_offset_m
+
+
+@FAST
+@given(st.floats(0.3, 3.0), st.integers(0, 2**31), st.floats(0.0, 0.3))
+def test_scale_is_recovered_under_noise_and_outliers(s: float, seed: int, outlier_frac: float) -> None:
+    rng = np.random.default_rng(seed)
+    f = ScaleOffsetFilter(SCALE)
+    for k in range(10):
+        truth = rng.uniform(0.8, 3.8, 300)
+        x = truth / s
+        y = truth * (1 + 0.05 * rng.standard_normal(truth.size))
+        bad = rng.random(truth.size) < outlier_frac
+        y[bad] = rng.uniform(0.3, 8.0, int(bad.sum()))
+        r = f.update(x, y, k * 100_000_000)
+        assert r.updated, r.reason
+    assert f.scale == pytest.approx(s, rel=0.06)
+    assert f.offset_m == 0.0
+
+
+@FAST
+@given(st.integers(0, 19), st.integers(0, 2**31))
+def test_scale_update_holds_exactly_below_the_threshold(n: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    f = ScaleOffsetFilter(SCALE)
+    x = rng.uniform(1, 3, 100)
+    assert f.update(x, 2 * x, 0).updated
+    before = (f.scale, f.offset_m)
+    x = rng.uniform(1, 2, n)
+    r = f.update(x, 0.5 * x, 100_000_000)
+    assert not r.updated and (f.scale, f.offset_m) == before
+
+
+def test_far_points_are_dropped_on_the_mono_side() -> None:
+    # near points say s = 2; far ones (2 x mono beyond 4 m) read too near, as far stereo does
+    near = np.linspace(0.5, 1.8, 60)
+    far = np.linspace(3.0, 6.0, 60)
+    x = np.concatenate([near, far])
+    y = np.concatenate([2 * near, np.full(far.size, 5.5)])
+    f = ScaleOffsetFilter(SCALE)
+    assert f.update(x, y, 0).updated
+    assert f.scale == pytest.approx(2.0, rel=1e-6)
+
+
+def test_pixel_points_are_the_stereo_pixels() -> None:
+    mono = np.full((6, 8), 2.0, np.float32)
+    mono[0, 0] = np.nan
+    stereo = np.full((6, 8), np.nan, np.float32)
+    stereo[:3] = 3.0
+    stereo[1, 1] = 9.0  # beyond 2 x max_depth_m: dropped as for superpixels
+    labels = np.zeros((3, 4), np.int32)
+    x, y = reliable_points(labels, 1, mono, stereo, SCALE)
+    assert x.size == 3 * 8 - 2 and np.all(x == 2.0) and np.all(y == 3.0)
