@@ -222,32 +222,24 @@ class ScaleOffsetFilter:
         if int(ok.sum()) < self.cfg.min_points:
             return self._skip(n, 0, f"n={int(ok.sum())} points above the offset < threshold {self.cfg.min_points}")
         x, y, lr = x[ok], y[ok], lr[ok]
-        seeds = [float(np.exp(np.median(lr)))]
-        if self.initialised:
-            seeds.append(self.scale)
-        near = np.zeros(x.shape, dtype=bool)
-        for k in seeds:
-            near |= k * x + t <= self.cfg.max_depth_m
-        if int(near.sum()) < self.cfg.min_points:
-            return self._skip(n, 0, f"n={int(near.sum())} near points < threshold {self.cfg.min_points}")
-        x, y, lr = x[near], y[near], lr[near]
 
-        def gate(k: float) -> NDArray[np.bool_]:
-            return np.abs(k * x + t - y) <= self.cfg.outlier_rel * y
+        def select(k: float) -> NDArray[np.bool_]:  # near on the mono side, and inside the 50 % gate
+            return (k * x + t <= self.cfg.max_depth_m) & (np.abs(k * x + t - y) <= self.cfg.outlier_rel * y)
 
-        inl = gate(seeds[0])
+        k = float(np.exp(np.median(lr)))
+        inl = select(k)
         if self.initialised:
-            g_prior = gate(self.scale)
+            g_prior = select(self.scale)
             if int(inl.sum()) < 1.25 * int(g_prior.sum()):
-                inl = g_prior
-        if int(inl.sum()) < self.cfg.min_points:
-            return self._skip(n, int(inl.sum()), f"inliers n={int(inl.sum())} < threshold {self.cfg.min_points}")
-        k = float(np.exp(np.median(lr[inl])))
-        for _ in range(3):
-            inl2 = gate(k)
-            if int(inl2.sum()) < self.cfg.min_points or np.array_equal(inl2, inl):
+                k, inl = self.scale, g_prior
+        for _ in range(4):
+            if int(inl.sum()) < self.cfg.min_points:
+                return self._skip(n, int(inl.sum()), f"inliers n={int(inl.sum())} < threshold {self.cfg.min_points}")
+            k = float(np.exp(np.median(lr[inl])))
+            inl2 = select(k)
+            if np.array_equal(inl2, inl):
                 break
-            inl, k = inl2, float(np.exp(np.median(lr[inl2])))
+            inl = inl2
         return self._accept(k, t, n, int(inl.sum()), time_ns, prev_ns)
 
     def apply(self, mono: NDArray[np.floating]) -> NDArray[np.float32]:
@@ -311,12 +303,14 @@ def reliable_points(
 
 
 def stereo_pixels(mono: NDArray[np.floating], stereo: NDArray[np.floating], cfg: RefineConfig) -> tuple[F64, F64]:
-    """``points: pixels``: (mono, stereo) of every pixel with a stereo value below twice
-    ``max_depth_m`` (as for superpixels) and a finite, positive mono depth (same shape)."""
+    """``points: pixels``: (mono, stereo) of every pixel with a stereo value and a finite,
+    positive mono depth (same shape). Far pixels are left to the filter's cut on the mono side:
+    a cut on the stereo value (as the superpixels' spread test needs) selects on the dependent
+    variable and biased the scale (docs/depth.md)."""
     m = np.asarray(mono, dtype=np.float64)
     st = np.asarray(stereo, dtype=np.float64)
     if m.shape != st.shape:
         raise ValueError(f"mono shape {m.shape} != stereo shape {st.shape}")
     with np.errstate(invalid="ignore"):
-        valid = np.isfinite(st) & (st > 0) & (st < 2.0 * cfg.max_depth_m) & np.isfinite(m) & (m > 0)
+        valid = np.isfinite(st) & (st > 0) & np.isfinite(m) & (m > 0)
     return m[valid], st[valid]

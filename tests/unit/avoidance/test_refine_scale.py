@@ -90,7 +90,9 @@ def test_pixel_points_are_the_stereo_pixels() -> None:
     mono[0, 0] = np.nan
     stereo = np.full((6, 8), np.nan, np.float32)
     stereo[:3] = 3.0
-    stereo[1, 1] = 9.0  # beyond 2 x max_depth_m: dropped as for superpixels
+    stereo[1, 1] = 30.0  # far stereo is kept: the filter cuts far points on the mono side
+    stereo[2, 2] = 0.0
     labels = np.zeros((3, 4), np.int32)
     x, y = reliable_points(labels, 1, mono, stereo, SCALE)
-    assert x.size == 3 * 8 - 2 and np.all(x == 2.0) and np.all(y == 3.0)
+    assert x.size == 3 * 8 - 2 and np.all(x == 2.0)
+    assert sorted(set(y.tolist())) == [3.0, 30.0]
