@@ -90,7 +90,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     report = run_evaluation(Path(args.run_dir), Path(args.weights) if args.weights else None,
                             Path(args.doc) if args.doc else None, log=_log, threads=args.threads,
                             conv_weights=Path(args.conv_weights) if args.conv_weights else None,
-                            config=Path(args.config) if args.config else None)
+                            config=Path(args.config) if args.config else None,
+                            overrides=args.set, proposal=args.propose)
     print(json.dumps(report, indent=1))
     return 0
 
@@ -131,6 +132,12 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--config", default=None,
                    help="stack config YAML of the refinement (default: fixtures/avoidance/default.yaml, "
                         "the file the stack flies with)")
+    e.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a key of that config (e.g. refine.model=scale), to measure a "
+                        "proposed change; the doc names the overrides")
+    e.add_argument("--propose", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="a proposed change of the config: its refinement gets rows of its own beside "
+                        "the flying config's")
     e.set_defaults(func=cmd_eval)
     args = ap.parse_args(argv)
     return int(args.func(args))

@@ -21,13 +21,16 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import yaml
 
 from avoidance.calibration import RigCalibration, load_calibration
 from avoidance.config import DEFAULT_CONFIG_PATH, StackConfig, load_config
-from avoidance.depthnet.checkpoint import default_weights_path
+from avoidance.configfile import validate_model
+from avoidance.depthnet.checkpoint import default_weights_path, save_checkpoint
 from avoidance.depthnet.estimator import CnnDepthEstimator
 from avoidance.depthnet.metrics import DepthMetrics, depth_metrics, mean_metrics
 from avoidance.depthnet.model import DepthNet, preset_config
+from avoidance.errors import ConfigError
 from depthtrain.cost import decoder_flops, layer_costs
 from depthtrain.data import DepthSet
 from depthtrain.errors import DatasetError
@@ -105,10 +108,22 @@ def _pair_indices(data: DepthSet, p: int) -> np.ndarray:
     return idx[np.argsort(data.camera[idx])]
 
 
-def flying_config(path: Path | None = None) -> StackConfig:
+def flying_config(path: Path | None = None, overrides: Sequence[str] = ()) -> StackConfig:
     """The stack config Table II is measured with: the file the stack flies with
-    (fixtures/avoidance/default.yaml unless ``path``), read by the stack's own loader."""
-    return load_config(path)
+    (fixtures/avoidance/default.yaml unless ``path``), read by the stack's own loader, then
+    ``overrides`` (``SECTION.KEY=VALUE``, VALUE in YAML; validated like the file) - to measure a
+    proposed change of that file before it is made."""
+    cfg = load_config(path)
+    if not overrides:
+        return cfg
+    data = cfg.model_dump(mode="json")
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        parts = key.strip().split(".")
+        if not sep or len(parts) != 2 or parts[0] not in data or not isinstance(data[parts[0]], dict):
+            raise ConfigError(f"override {item!r}: expected SECTION.KEY=VALUE")
+        data[parts[0]][parts[1]] = yaml.safe_load(value)
+    return validate_model(StackConfig, data, "overrides " + " ".join(overrides), ConfigError)
 
 
 def evaluate_set(
@@ -158,20 +173,30 @@ def time_pair_ms(est: CnnDepthEstimator, width: int, height: int, reps: int = 30
 def run_evaluation(
     run_dir: Path, weights: Path | None, doc: Path | None, log: Callable[[str], None] = print,
     threads: int = 2, harness: bool = True, conv_weights: Path | None = None,
-    config: Path | None = None,
+    config: Path | None = None, overrides: Sequence[str] = (), proposal: Sequence[str] = (),
 ) -> dict[str, object]:
     """Everything in docs/depth.md; ``harness`` False leaves out the vehicle/-rendered set;
-    ``config``: the stack config file (default: the one the stack flies with)."""
+    ``config``: the stack config file (default: the one the stack flies with), ``overrides``
+    applied to it; ``proposal``: overrides of a proposed config, whose refinement gets rows of
+    its own beside the flying config's (the network's rows are the same)."""
     torch.set_num_threads(threads)
     cfg_path = config or DEFAULT_CONFIG_PATH
-    stack_cfg = flying_config(cfg_path)
+    stack_cfg = flying_config(cfg_path, overrides)
+    proposed_cfg = flying_config(cfg_path, [*overrides, *proposal]) if proposal else None
     weights = weights or default_weights_path()
     conv_w = conv_weights or run_dir / "depthnet_small_conv.pt"
     models: dict[str, CnnDepthEstimator | None] = {"ours": CnnDepthEstimator(weights)}
+    timing_only: dict[str, CnnDepthEstimator] = {}
     if conv_w.is_file():
         models["conv3x3"] = CnnDepthEstimator(conv_w)
     else:
-        log(f"no 3x3-conv-decoder checkpoint at {conv_w}: that row is left out")
+        log(f"no 3x3-conv-decoder checkpoint at {conv_w}: its accuracy rows are left out, its time "
+            "is measured on untrained weights")
+        untrained = run_dir / "conv3x3_untrained_timing.pt"
+        torch.manual_seed(0)
+        save_checkpoint(untrained, DepthNet(preset_config("small", "conv")),
+                        {"train_width": 160, "train_height": 120, "steps": 0})
+        timing_only["conv3x3"] = CnnDepthEstimator(untrained)
     models["median"] = None
     conv_est = models.get("conv3x3")
     report: dict[str, object] = {"weights": str(weights), "conv_weights": str(conv_w),
@@ -180,6 +205,7 @@ def run_evaluation(
                                  "conv_meta": conv_est.meta if conv_est is not None else {},
                                  "config": _repo_relative(cfg_path),
                                  "config_sha256": hashlib.sha256(cfg_path.read_bytes()).hexdigest()[:12],
+                                 "overrides": list(overrides), "proposal": list(proposal),
                                  "refine_config": stack_cfg.refine.model_dump(mode="json"),
                                  "stereo_config": stack_cfg.stereo.model_dump(mode="json"),
                                  "superpixels_config": stack_cfg.superpixels.model_dump(mode="json")}
@@ -200,10 +226,14 @@ def run_evaluation(
                 r = evaluate_set(data, est, rig, refine=True, cfg=stack_cfg)
                 res[split][name] = r  # type: ignore[index]
                 log(f"{w}x{h} {split} {name}: {json.dumps(r)} ({time.perf_counter() - t0:.0f}s)")
+            if proposed_cfg is not None:
+                r = evaluate_set(data, models["ours"], rig, refine=True, cfg=proposed_cfg)
+                res[split]["ours_proposed"] = r  # type: ignore[index]
+                log(f"{w}x{h} {split} ours_proposed: {json.dumps(r)}")
         tables[f"{w}x{h}"] = res
     report["tables"] = tables
     timing: dict[str, float] = {}
-    for name, est in models.items():
+    for name, est in {**models, **timing_only}.items():
         if est is None:
             continue
         timing[f"{name}_160x120_ms"] = time_pair_ms(est, 160, 120)
@@ -211,6 +241,7 @@ def run_evaluation(
         native = CnnDepthEstimator(est.weights_path, native=True)
         timing[f"{name}_320x240_native_ms"] = time_pair_ms(native, 320, 240)
     report["timing_ms"] = timing
+    report["conv_timing_untrained"] = bool(timing_only)
     log(f"timing: {timing}")
     lcs = layer_costs([(48, 30, 40), (64, 30, 40), (64, 60, 80)])
     report["layer_costs"] = [lc.__dict__ for lc in lcs]
@@ -222,6 +253,10 @@ def run_evaluation(
         doc.write_text(render_markdown(report))
         log(f"wrote {doc}")
     return report
+
+
+def _joined(items: object) -> str:
+    return " ".join(str(i) for i in items) if isinstance(items, list) else ""
 
 
 def _repo_relative(p: Path) -> str:
@@ -251,7 +286,8 @@ def render_markdown(rep: dict[str, object]) -> str:
     tables = rep["tables"]
     assert isinstance(tables, dict)
     names = {"ours": "Ours (LWA decoder)", "conv3x3": "3x3-conv decoder (Fig. 2b)",
-             "median": "Median-depth baseline"}
+             "median": "Median-depth baseline",
+             "ours_proposed": f"Ours, proposed refinement (`{_joined(rep.get('proposal'))}`)"}
     lines = [
         "# Monocular depth network: our Table II",
         "",
@@ -278,7 +314,10 @@ def render_markdown(rep: dict[str, object]) -> str:
         f"data: {json.dumps(rep.get('conv_meta', {}))}" + _same_data_note(rep) + ".",
         "",
         f"Stack config: `{rep.get('config')}` (sha256 {rep.get('config_sha256')}), read by the stack's "
-        "own loader (avoidance.config.load_config) - the file the stack flies with; its refine "
+        "own loader (avoidance.config.load_config) - the file the stack flies with"
+        + (f", with the overrides `{' '.join(map(str, ov))}` (NOT what flies today)"
+           if (ov := rep.get("overrides")) and isinstance(ov, list) else "")
+        + "; its refine "
         f"section: {json.dumps(rep.get('refine_config'))}; stereo: {json.dumps(rep.get('stereo_config'))}.",
         "",
         "\"With refinement\" = the stack's refinement (avoidance.pipeline: SGBM on the overlap "
@@ -300,16 +339,17 @@ def render_markdown(rep: dict[str, object]) -> str:
         for kind in ("mono", "refined", "ideal_points"):
             lines += [f"## {res_name}, {titles[kind]}", "", head, sep]
             for name in res[splits[0]]:
-                if kind != "mono" and name == "median":
+                if (kind != "mono" and name == "median") or (kind != "refined" and name == "ours_proposed"):
                     continue
                 cells = [res[s][name][kind] for s in splits]
                 lines.append(_row(names.get(name, name), cells))
             if kind == "refined":
-                upd = [f"{res[s]['ours'].get('refine_updated_pairs', 0)}/"
-                       f"{res[s]['ours'].get('refine_updated_pairs', 0) + res[s]['ours'].get('refine_skipped_pairs', 0)}"
-                       for s in splits]
-                lines += ["", "Pairs where the refinement updated s, t (ours): " + ", ".join(
-                    f"{SPLIT_TITLES[s]} {u}" for s, u in zip(splits, upd, strict=True)) + "."]
+                for name in [n for n in ("ours", "ours_proposed") if n in res[splits[0]]]:
+                    upd = [f"{res[s][name].get('refine_updated_pairs', 0)}/"
+                           f"{res[s][name].get('refine_updated_pairs', 0) + res[s][name].get('refine_skipped_pairs', 0)}"
+                           for s in splits]
+                    lines += ["", f"Pairs where the refinement updated s, t ({names.get(name, name)}): " + ", ".join(
+                        f"{SPLIT_TITLES[s]} {u}" for s, u in zip(splits, upd, strict=True)) + "."]
             lines.append("")
     timing = rep["timing_ms"]
     assert isinstance(timing, dict)
@@ -317,7 +357,9 @@ def render_markdown(rep: dict[str, object]) -> str:
               "| Model | 160x120 | 320x240 (resized to 160x120) | 320x240 native |", "|---|---|---|---|"]
     for name in ("ours", "conv3x3"):
         if f"{name}_160x120_ms" in timing:
-            lines.append(f"| {names[name]} | {timing[f'{name}_160x120_ms']:.1f} ms | "
+            label = names[name] + (" (untrained weights: time only)"
+                                   if name == "conv3x3" and rep.get("conv_timing_untrained") else "")
+            lines.append(f"| {label} | {timing[f'{name}_160x120_ms']:.1f} ms | "
                          f"{timing[f'{name}_320x240_resized_ms']:.1f} ms | "
                          f"{timing[f'{name}_320x240_native_ms']:.1f} ms |")
     lines += ["", "Targets: <= 25 ms at 160x120 and <= 60 ms at 320x240 on 2 CPU cores.", ""]

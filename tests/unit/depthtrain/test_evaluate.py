@@ -4,9 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from avoidance.__main__ import apply_overrides, build_parser
 from avoidance.calibration import load_calibration
 from avoidance.config import StackConfig, load_config
+from avoidance.errors import ConfigError
 from depthtrain.evaluate import flying_config, refiner_rig
 from depthtrain.refinement import StackRefiner
 from depthtrain.scenes import RigGeometry
@@ -48,3 +51,15 @@ def test_harness_sets_are_refined_with_the_vehicle_calibration(tmp_path: Path) -
         flown = RigConfig(preset="sim", resolution=res).build_calibration()  # type: ignore[arg-type]
         flown.to_yaml(tmp_path / f"flown_{w}.yaml")
         assert rig == load_calibration(tmp_path / f"flown_{w}.yaml")
+
+
+def test_overrides_measure_a_proposed_change_and_are_validated() -> None:
+    cfg = flying_config(None, ["refine.model=scale", "refine.points=pixels", "refine.max_depth_m=4"])
+    assert (cfg.refine.model, cfg.refine.points, cfg.refine.max_depth_m) == ("scale", "pixels", 4.0)
+    assert cfg.stereo == flying_config().stereo and cfg.refine.min_r2 == flying_config().refine.min_r2
+    with pytest.raises(ConfigError, match="refine.no_such_key"):
+        flying_config(None, ["refine.no_such_key=1"])
+    with pytest.raises(ConfigError, match="SECTION.KEY=VALUE"):
+        flying_config(None, ["model=scale"])
+    with pytest.raises(ConfigError, match="needs model: scale"):
+        flying_config(None, ["refine.points=pixels"])
