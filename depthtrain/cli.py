@@ -29,46 +29,55 @@ def cmd_train(args: argparse.Namespace) -> int:
     data = DepthSet.load(paths["train"])
     val = DepthSet.load(paths["val"])
     suffix = ""
+    if args.varied_worlds > 0:
+        vpath = generate_all(gen.model_copy(update={"varied_worlds": args.varied_worlds}), run / "data",
+                             log=_log, only=("train_varied",))["train_varied"]
+        data = concat([data, DepthSet.load(vpath)], f"{data.style}+varied")
     if args.data == "harness":
         data, val = harness_training_data(run, data, args.harness_worlds, args.harness_poses,
-                                          args.procedural_fraction, args.seed)
+                                          args.procedural_fraction, args.seed,
+                                          varied=args.harness_varied)
         suffix = "_harness"
     _log(f"train {len(data)} images ({data.style}), val {len(val)} ({val.style})")
     init_from = Path(args.init_from) if args.init_from else None
     for decoder in args.decoders:
         name = f"depthnet_{args.preset}" + ("" if decoder == "lwa" else f"_{decoder}")
-        if args.resume and init_from is None:
-            init_from = run / f"{name}.pt"
         cont = init_from is not None
         cfg = TrainConfig(preset=args.preset, decoder=decoder, max_steps=args.steps,
                           time_budget_s=args.minutes * 60, seed=args.seed, threads=args.threads,
                           batch_size=args.batch, lr=args.lr,
                           init_from=str(init_from) if cont else None,
-                          warmup=0.0 if cont else 0.05,
-                          name=name + suffix + ("_ft" if cont else ""))
-        _log(f"training {name}: {cfg.model_dump()}")
+                          warmup=0.0 if cont else 0.05, resume=args.resume,
+                          val_every=args.val_every, checkpoint_every=args.checkpoint_every,
+                          name=args.name or name + suffix + ("_ft" if cont else ""))
+        _log(f"training {cfg.name}: {cfg.model_dump()}")
         _, rec = train(cfg, data, run, val=val, log=_log)
-        _log(f"done {name}: {rec['steps']} steps in {float(rec['wall_s']):.0f}s")  # type: ignore[arg-type]
+        _log(f"done {cfg.name}: {rec['steps']} steps in {float(rec['wall_s']):.0f}s, best val delta1 "  # type: ignore[arg-type]
+             f"{rec['best_val_delta1']} at step {rec['best_step']}")
     return 0
 
 
 def harness_training_data(
     run: Path, procedural: DepthSet, n_worlds: int, poses: int, procedural_fraction: float,
-    seed: int,
+    seed: int, varied: bool = False,
 ) -> tuple[DepthSet, DepthSet]:
-    """Fine-tuning data: vehicle/ worlds (HARNESS_TRAIN_WORLDS, train seeds) through the vehicle's
-    rig at 160x120, plus a seeded ``procedural_fraction`` of the procedural training pairs (so the
-    network keeps what it learnt there); validation on separate harness world seeds."""
+    """Fine-tuning data: vehicle/ worlds (HARNESS_TRAIN_WORLDS, or with ``varied``
+    HARNESS_VARIED_WORLDS; train seeds) through the vehicle's rig at 160x120, plus a seeded
+    ``procedural_fraction`` of the procedural training pairs (so the network keeps what it learnt
+    there); validation on separate harness world seeds (always HARNESS_TRAIN_WORLDS, so runs
+    with and without ``varied`` are validated on the same images)."""
     from depthtrain.harness_data import (
         HARNESS_TRAIN_SEED0,
         HARNESS_TRAIN_WORLDS,
         HARNESS_VAL_SEED0,
+        HARNESS_VARIED_WORLDS,
         cached_harness_set,
         harness_train_seeds,
     )
 
     d = run / "data"
-    tr = cached_harness_set(d / f"train_harness_{n_worlds}x{poses}_160x120.npz", HARNESS_TRAIN_WORLDS,
+    worlds, tag = (HARNESS_VARIED_WORLDS, "varied_") if varied else (HARNESS_TRAIN_WORLDS, "")
+    tr = cached_harness_set(d / f"train_harness_{tag}{n_worlds}x{poses}_160x120.npz", worlds,
                             harness_train_seeds(n_worlds, HARNESS_TRAIN_SEED0), poses, "160x120",
                             log=_log, seed=seed)
     va = cached_harness_set(d / "val_harness_160x120.npz", HARNESS_TRAIN_WORLDS,
@@ -110,10 +119,22 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--lr", type=float, default=2e-3)
     t.add_argument("--resume", action="store_true",
-                   help="continue from RUN_DIR/<name>.pt (new cosine schedule, no warm-up); "
-                        "writes <name>_ft.pt")
+                   help="continue the run RUN_DIR/<name>_state.pt where it stopped (same schedule, "
+                        "batch order and augmentation; the budgets count all sessions); starts "
+                        "afresh when there is no state yet")
+    t.add_argument("--name", default=None, help="run name (files RUN_DIR/<name>*.pt); default from "
+                                                "preset, decoder, data and --init-from")
     t.add_argument("--init-from", default=None,
-                   help="continue from this checkpoint (e.g. the shipped weights); writes <name>_ft.pt")
+                   help="start from this checkpoint (e.g. the shipped weights); writes <name>_ft.pt")
+    t.add_argument("--val-every", type=int, default=200,
+                   help="validation loss and delta1 every N steps; the best delta1 is kept as <name>_best.pt")
+    t.add_argument("--checkpoint-every", type=int, default=200, help="resume state every N steps")
+    t.add_argument("--varied-worlds", type=int, default=0,
+                   help="add N worlds of the training-only 'varied' procedural style (palettes, "
+                        "textures, grounds, light, trunk radii)")
+    t.add_argument("--harness-varied", action="store_true",
+                   help="harness data from the varied presets too (thin/thick trunks, dense boxes, "
+                        "more walls)")
     t.add_argument("--data", default="procedural", choices=["procedural", "harness"],
                    help="procedural: depthtrain's own scenes; harness: vehicle/ worlds rendered by "
                         "the vehicle's rig (train seeds, disjoint from the harness test set) plus "

@@ -105,12 +105,17 @@ class DepthSetBuilder:
 
 
 def concat(sets: list[DepthSet], style: str) -> DepthSet:
-    """Concatenate data sets of the same resolution."""
+    """Concatenate data sets of the same resolution; pair indices of each later set are shifted
+    past the earlier ones', so a pair index still names one capture."""
     if not sets:
         raise DatasetError("concat needs at least one data set")
+    pairs, base = [], 0
+    for s in sets:
+        pairs.append(s.pair + base)
+        base += int(s.pair.max()) + 1 if len(s) else 0
     return DepthSet(
         np.concatenate([s.rgb for s in sets]), np.concatenate([s.depth for s in sets]),
-        np.concatenate([s.camera for s in sets]), np.concatenate([s.pair for s in sets]),
+        np.concatenate([s.camera for s in sets]), np.concatenate(pairs).astype(np.int32),
         np.concatenate([s.world_seed for s in sets]), style)
 
 
@@ -118,13 +123,16 @@ class TorchDepthSet(Dataset[tuple[torch.Tensor, torch.Tensor]]):
     """(rgb 3 x H x W float in [0, 1], depth 1 x H x W) with seeded augmentation.
 
     Augmentation (training only): horizontal flip (a flipped left image looks like a right
-    one, which the rig has too), and brightness / contrast / saturation jitter. The generator is
-    per item: seed, epoch and index fix it, so a run is reproducible with any worker count.
+    one, which the rig has too), and brightness / contrast / saturation jitter; with
+    ``photometric`` also a colour cast (per-channel gains), gamma and sensor noise, so the
+    network leans less on the few palettes and lights it was shown. The generator is per item:
+    seed, epoch and index fix it, so a run is reproducible with any worker count.
     """
 
-    def __init__(self, data: DepthSet, augment: bool, seed: int = 0) -> None:
+    def __init__(self, data: DepthSet, augment: bool, seed: int = 0, photometric: bool = True) -> None:
         self.data = data
         self.augment = augment
+        self.photometric = photometric
         self.seed = seed
         self.epoch = 0
 
@@ -143,4 +151,10 @@ class TorchDepthSet(Dataset[tuple[torch.Tensor, torch.Tensor]]):
             rgb = gray + (rgb - gray) * s
             rgb = (rgb - rgb.mean()) * c + rgb.mean()
             rgb = (rgb * b).clamp(0.0, 1.0)
+            if self.photometric:
+                gains = torch.from_numpy(rng.uniform(0.88, 1.12, (3, 1, 1)).astype(np.float32))
+                gamma = float(rng.uniform(0.75, 1.35))
+                sigma = float(rng.uniform(0.0, 0.025))
+                noise = torch.from_numpy(rng.standard_normal(rgb.shape).astype(np.float32))
+                rgb = ((rgb * gains).clamp(0.0, 1.0) ** gamma + sigma * noise).clamp(0.0, 1.0)
         return rgb.contiguous(), depth.contiguous()

@@ -5,7 +5,10 @@ Data sets (deterministic per seed; world seeds of different splits never overlap
 * ``train``: seen styles (forest, urban), ``train_worlds`` worlds x ``poses_per_world`` poses;
 * ``val``:   seen styles, a few held-out worlds (validation loss during training);
 * ``test_seen``: seen styles, held-out worlds;
-* ``test_unseen_texture`` / ``test_unseen_objects``: the unseen styles (scenes.py).
+* ``test_unseen_texture`` / ``test_unseen_objects``: the unseen styles (scenes.py);
+* ``train_varied``: the training-only ``varied`` style (each world its own palette, textures,
+  ground, light, radii; scenes.py), ``varied_worlds`` worlds; generated only when asked for
+  (``only``), so the other splits' files and seeds are what they were.
 
 Each capture gives two images (left id 0, right id 1) sharing a ``pair`` index.
 """
@@ -22,12 +25,14 @@ from pydantic import BaseModel, ConfigDict, Field
 from depthtrain.data import DepthSet, DepthSetBuilder, concat
 from depthtrain.scenes import (
     SEEN_STYLES,
-    STYLES,
+    TRAIN_ONLY_STYLES,
     RigGeometry,
     build_scene,
     flight_poses,
     render_rig,
 )
+
+OPT_IN_SPLITS = ("train_varied",)
 
 
 class GenConfig(BaseModel):
@@ -43,6 +48,7 @@ class GenConfig(BaseModel):
     test_worlds: int = Field(default=8, gt=0)
     poses_per_world: int = Field(default=16, gt=0)
     test_poses_per_world: int = Field(default=8, gt=0)
+    varied_worlds: int = Field(default=120, gt=0)
 
 
 def render_set(
@@ -53,9 +59,9 @@ def render_set(
     out = DepthSetBuilder()
     for k, ws in enumerate(world_seeds):
         style = styles[k % len(styles)]
-        spec = STYLES[style]
-        rig = RigGeometry(width=width, height=height, hfov_deg=spec.hfov_deg, yaw_deg=spec.yaw_deg)
         scene = build_scene(style, int(ws), tex_dir)
+        spec = scene.style_spec
+        rig = RigGeometry(width=width, height=height, hfov_deg=spec.hfov_deg, yaw_deg=spec.yaw_deg)
         try:
             rng = np.random.default_rng([seed, int(ws), 7])
             for pos, yaw, pitch in flight_poses(scene, poses_per_world, rng):
@@ -88,12 +94,16 @@ def generate_all(
         "test_unseen_objects": (("unseen_objects",),
                                 list(range(base + 40_000, base + 40_000 + cfg.test_worlds)),
                                 cfg.test_poses_per_world),
+        "train_varied": (TRAIN_ONLY_STYLES, list(range(base + 50_000, base + 50_000 + cfg.varied_worlds)),
+                         cfg.poses_per_world),
     }
     paths: dict[str, Path] = {}
     for name, (styles, seeds, n_poses) in splits.items():
-        if only is not None and name not in only:
+        if (only is None and name in OPT_IN_SPLITS) or (only is not None and name not in only):
             continue
         path = out / f"{name}_{cfg.width}x{cfg.height}.npz"
+        if name in OPT_IN_SPLITS:
+            path = out / f"{name}_{cfg.varied_worlds}_{cfg.width}x{cfg.height}.npz"
         paths[name] = path
         if path.exists() and not force:
             continue

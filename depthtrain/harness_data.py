@@ -40,9 +40,26 @@ HARNESS_VAL_SEED0 = 70_000
 HARNESS_UNSEEN_WORLDS: tuple[str, ...] = ("walls_low_texture", "moving")
 HARNESS_UNSEEN_SEEDS: tuple[int, ...] = tuple(range(80_000, 80_008))
 
+#: more varied training presets (``--harness-varied``): trunk radii from 6 cm to 0.8 m, denser
+#: and bigger boxes, more walls with more gaps (all with the vehicle's textures; never the
+#: low-texture walls or the moving people of the unseen presets)
+HARNESS_VARIED_WORLDS: tuple[str, ...] = (
+    "forest_25", "forest_25_dense", "forest_25_thin", "forest_25_thick", "forest_100", "boxes",
+    "boxes_dense", "walls", "walls_many", "obstacles3d")
+
 # Variants of vehicle presets used only for training data (name -> preset, top-level overrides).
 _VARIANTS: dict[str, tuple[str, dict[str, object]]] = {
     "forest_25_dense": ("forest_25", {"generator": {"kind": "forest", "density_per_100m2": 14.0}}),
+    "forest_25_thin": ("forest_25", {"generator": {"kind": "forest", "density_per_100m2": 12.0,
+                                                   "radius_min_m": 0.06, "radius_max_m": 0.18,
+                                                   "min_spacing_m": 1.0}}),
+    "forest_25_thick": ("forest_25", {"generator": {"kind": "forest", "density_per_100m2": 5.0,
+                                                    "radius_min_m": 0.35, "radius_max_m": 0.8,
+                                                    "height_min_m": 3.0}}),
+    "boxes_dense": ("boxes", {"generator": {"kind": "boxes", "density_per_100m2": 5.5, "size_min_m": 0.4,
+                                            "size_max_m": 2.5, "height_max_m": 6.0}}),
+    "walls_many": ("walls", {"generator": {"kind": "walls", "n_walls": 3, "gaps_per_wall": 2,
+                                           "gap_width_m": 2.0}}),
 }
 
 

@@ -20,6 +20,14 @@ World styles (our analogue of KITTI = seen, vKITTI2 / DDAD / ApolloScape = unsee
   textures - stripes and checkers -, low warm light), ``unseen_objects`` (new obstacle families:
   spheres, thin walls, capsules on a sandy ground; dim light; through the ``flight`` rig preset:
   hfov 110 deg, yaw +-25 deg).
+* training only: ``varied`` - the seen obstacle families (cylinders, boxes), each world drawing
+  its own palette (random hues), obstacle texture (marble, spots, moss, rings, bark, bricks),
+  ground pattern (gravel, dirt, tiles, grass, asphalt), light (direction, colour, ambient,
+  diffuse), trunk radii (0.05-1.0 m), heights and density, through the sim rig (hfov 82 deg:
+  a network that reads metric depth from one image must not see the FOV change).
+  None of the unseen sets' textures (stripes, checker), grounds (checker, sand) or obstacle
+  families (spheres, walls, capsules) and no 110 deg rig: training on it leaves the unseen
+  columns unseen.
 
 Everything is deterministic per (style, seed).
 """
@@ -28,6 +36,7 @@ from __future__ import annotations
 
 import math
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -39,9 +48,15 @@ from numpy.typing import NDArray
 
 from depthtrain.errors import TrainConfigError
 
-Style = Literal["forest", "urban", "unseen_texture", "unseen_objects"]
+Style = Literal["forest", "urban", "unseen_texture", "unseen_objects", "varied"]
 SEEN_STYLES: tuple[Style, ...] = ("forest", "urban")
 UNSEEN_STYLES: tuple[Style, ...] = ("unseen_texture", "unseen_objects")
+TRAIN_ONLY_STYLES: tuple[Style, ...] = ("varied",)
+#: each style's stream of the world generator (fixed numbers: a new style must not shift the
+#: existing styles' worlds, which the shipped weights and the test sets were made from)
+_STYLE_STREAM = {"forest": 0, "unseen_objects": 1, "unseen_texture": 2, "urban": 3, "varied": 4}
+_VARIED_TEXTURES = ("marble", "spots", "moss", "rings", "bark", "bricks")
+_VARIED_GROUNDS = ("gravel", "dirt", "tiles", "grass", "asphalt")
 NEAR_M = 0.1
 FAR_M = 40.0
 
@@ -76,6 +91,8 @@ class StyleSpec:
     hfov_deg: float = 82.0
     yaw_deg: float = 15.0
     density: tuple[int, int] = (25, 45)
+    radius_m: tuple[float, float] = (0.15, 0.6)
+    height_m: tuple[float, float] = (3.0, 9.0)
 
 
 STYLES: dict[str, StyleSpec] = {
@@ -97,29 +114,87 @@ STYLES: dict[str, StyleSpec] = {
 }
 
 
+# a placeholder: each ``varied`` world draws its own spec (varied_spec)
+STYLES["varied"] = STYLES["forest"]
+
+
+def _hsv_rgb(h: float, s: float, v: float) -> tuple[float, float, float]:
+    rgb = cv2.cvtColor(np.array([[[h * 179.0, s * 255.0, v * 255.0]]], np.float32).astype(np.uint8),
+                       cv2.COLOR_HSV2RGB)[0, 0]
+    return (float(rgb[0]) / 255.0, float(rgb[1]) / 255.0, float(rgb[2]) / 255.0)
+
+
+def varied_spec(rng: np.random.Generator) -> StyleSpec:
+    """One ``varied`` world's style: palette, textures, ground, light, radii, rig FOV."""
+    hue = rng.uniform(0, 1)
+    palette = tuple(_hsv_rgb((hue + rng.uniform(-0.15, 0.15)) % 1.0, rng.uniform(0.1, 0.8),
+                             rng.uniform(0.25, 0.9)) for _ in range(3))
+    ground = _hsv_rgb(rng.uniform(0, 1), rng.uniform(0.05, 0.7), rng.uniform(0.2, 0.75))
+    az, el = rng.uniform(-np.pi, np.pi), rng.uniform(0.25, 1.4)
+    light_dir = (math.cos(az) * math.cos(el), math.sin(az) * math.cos(el), math.sin(el))
+    warm = rng.uniform(-0.2, 0.2)
+    light_col = (float(np.clip(1.0 + warm, 0, 1)), 0.95, float(np.clip(1.0 - warm, 0, 1)))
+    r0 = rng.uniform(0.05, 0.4)
+    lo = int(rng.integers(12, 35))
+    return StyleSpec(
+        ("cylinder", "box") if rng.random() < 0.4 else ("cylinder",), palette,
+        _VARIED_TEXTURES[int(rng.integers(len(_VARIED_TEXTURES)))], ground,
+        _VARIED_GROUNDS[int(rng.integers(len(_VARIED_GROUNDS)))], light_dir, light_col,
+        float(rng.uniform(0.3, 0.8)), float(rng.uniform(0.3, 0.7)),
+        hfov_deg=82.0, yaw_deg=15.0,
+        density=(lo, lo + int(rng.integers(5, 30))), radius_m=(r0, r0 + rng.uniform(0.05, 0.6)),
+        height_m=(float(rng.uniform(1.5, 4.0)), float(rng.uniform(5.0, 10.0))))
+
+
+_Pattern = Callable[[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32], NDArray[np.float32], int],
+                    NDArray[np.float32]]
+
+
+def _bricks(xx: NDArray[np.float32], yy: NDArray[np.float32], low: NDArray[np.float32],
+            fine: NDArray[np.float32], size: int) -> NDArray[np.float32]:
+    row = (yy // 16).astype(int)
+    mortar = ((yy % 16) < 2) | (((xx + 16 * (row % 2)) % 32) < 2)
+    return np.where(mortar, 0.5, 0.05 * low + 0.05 * fine).astype(np.float32)
+
+
+def _noise_pattern(amp: float) -> _Pattern:
+    return lambda xx, yy, low, fine, size: amp * low + amp * 0.8 * fine
+
+
+#: pattern (relative brightness) of each texture kind from the pixel grid, a low-frequency and a
+#: per-pixel noise field; every kind draws the same random fields first, so a kind's pattern
+#: does not depend on the others
+_PATTERNS: dict[str, _Pattern] = {
+    "bark": lambda xx, yy, low, fine, size: 0.25 * np.sin(xx / size * 2 * np.pi * 6 + 2 * low) + 0.08 * fine,
+    "bricks": _bricks,
+    "stripes": lambda xx, yy, low, fine, size: 0.35 * np.sign(np.sin((xx + yy) / size * 2 * np.pi * 5)) + 0.05 * fine,
+    "checker": lambda xx, yy, low, fine, size: 0.3 * (((xx // 16) + (yy // 16)) % 2 * 2 - 1) + 0.05 * fine,
+    "grass": _noise_pattern(0.3), "sand": _noise_pattern(0.12), "asphalt": _noise_pattern(0.08),
+    "noise": _noise_pattern(0.25),
+    # training-only kinds (the ``varied`` style)
+    "marble": lambda xx, yy, low, fine, size: 0.3 * np.sin((xx + 3 * yy) / size * 2 * np.pi * 2 + 4 * low) + 0.04 * fine,
+    "spots": lambda xx, yy, low, fine, size: 0.4 * (low > 0.6) - 0.3 * (low < -0.8) + 0.06 * fine,
+    "moss": lambda xx, yy, low, fine, size: 0.35 * np.tanh(2 * low) + 0.15 * fine,
+    "rings": lambda xx, yy, low, fine, size: 0.25 * np.sin(
+        np.hypot(xx - size / 2, yy - size / 2) / size * 2 * np.pi * 4 + low) + 0.05 * fine,
+    "gravel": lambda xx, yy, low, fine, size: 0.45 * fine + 0.1 * low,
+    "dirt": lambda xx, yy, low, fine, size: 0.25 * low + 0.3 * cv2.GaussianBlur(fine, (5, 5), 1.5),
+    "tiles": lambda xx, yy, low, fine, size: np.where(((yy % 32) < 2) | ((xx % 32) < 2), -0.5,
+                                                      0.08 * low + 0.05 * fine),
+}
+
+
 def _texture(kind: str, rng: np.random.Generator, color: tuple[float, float, float],
              size: int = 128) -> NDArray[np.uint8]:
     """Procedural RGB texture around ``color``."""
     base = np.array(color, dtype=np.float32)
     yy, xx = np.mgrid[0:size, 0:size].astype(np.float32)
     noise = rng.normal(0, 1, (size // 8, size // 8)).astype(np.float32)
-    low = cv2.resize(noise, (size, size), interpolation=cv2.INTER_CUBIC)
+    low = np.asarray(cv2.resize(noise, (size, size), interpolation=cv2.INTER_CUBIC), dtype=np.float32)
     fine = rng.normal(0, 1, (size, size)).astype(np.float32)
-    if kind == "bark":
-        pat = 0.25 * np.sin(xx / size * 2 * np.pi * 6 + 2 * low) + 0.08 * fine
-    elif kind == "bricks":
-        row = (yy // 16).astype(int)
-        mortar = ((yy % 16) < 2) | (((xx + 16 * (row % 2)) % 32) < 2)
-        pat = np.where(mortar, 0.5, 0.05 * low + 0.05 * fine)
-    elif kind == "stripes":
-        pat = 0.35 * np.sign(np.sin((xx + yy) / size * 2 * np.pi * 5)) + 0.05 * fine
-    elif kind == "checker":
-        pat = 0.3 * (((xx // 16) + (yy // 16)) % 2 * 2 - 1) + 0.05 * fine
-    elif kind in ("grass", "sand", "asphalt", "noise"):
-        amp = {"grass": 0.3, "sand": 0.12, "asphalt": 0.08, "noise": 0.25}[kind]
-        pat = amp * low + amp * 0.8 * fine
-    else:
+    if kind not in _PATTERNS:
         raise TrainConfigError(f"unknown texture kind {kind!r}")
+    pat = _PATTERNS[kind](xx, yy, low, fine, size)
     img = base[None, None, :] * (1.0 + pat[..., None])
     return (np.clip(img, 0, 1) * 255).astype(np.uint8)
 
@@ -132,6 +207,11 @@ class Scene:
     seed: int
     client: int
     footprint: list[tuple[float, float, float]] = field(default_factory=list)
+    spec: StyleSpec | None = None  # the style drawn for this world (None: STYLES[style])
+
+    @property
+    def style_spec(self) -> StyleSpec:
+        return self.spec if self.spec is not None else STYLES[self.style]
 
     def close(self) -> None:
         if self.client >= 0:
@@ -143,10 +223,10 @@ def build_scene(style: str, seed: int, tex_dir: Path | None = None) -> Scene:
     """Obstacle field of ``style`` in x in [3, 60], y in [-15, 15], ground at z = 0."""
     if style not in STYLES:
         raise TrainConfigError(f"unknown world style {style!r}; expected one of {sorted(STYLES)}")
-    spec = STYLES[style]
-    rng = np.random.default_rng([seed, sorted(STYLES).index(style)])
+    rng = np.random.default_rng([seed, _STYLE_STREAM[style]])
+    spec = varied_spec(rng) if style == "varied" else STYLES[style]
     cid = pb.connect(pb.DIRECT)
-    scene = Scene(style, seed, cid)
+    scene = Scene(style, seed, cid, spec=spec if style == "varied" else None)
     tdir = Path(tex_dir or tempfile.mkdtemp(prefix="depthtex_"))
     tdir.mkdir(parents=True, exist_ok=True)
 
@@ -169,7 +249,7 @@ def build_scene(style: str, seed: int, tex_dir: Path | None = None) -> Scene:
         yaw = float(rng.uniform(-np.pi, np.pi))
         quat = pb.getQuaternionFromEuler([0, 0, yaw])
         if kind == "cylinder":
-            r, h = float(rng.uniform(0.15, 0.6)), float(rng.uniform(3, 9))
+            r, h = float(rng.uniform(*spec.radius_m)), float(rng.uniform(*spec.height_m))
             vs = pb.createVisualShape(pb.GEOM_CYLINDER, radius=r, length=h, physicsClientId=cid)
             pos, foot = [x, y, h / 2], r
         elif kind == "box":
@@ -216,7 +296,7 @@ def render_rig(
     rig: RigGeometry,
 ) -> list[tuple[NDArray[np.uint8], NDArray[np.float32]]]:
     """[(rgb, z-depth)] of the left (id 0) and right (id 1) cameras; depth 0 beyond FAR_M."""
-    spec = STYLES[scene.style]
+    spec = scene.style_spec
     out: list[tuple[NDArray[np.uint8], NDArray[np.float32]]] = []
     proj = pb.computeProjectionMatrixFOV(rig.vfov_deg, rig.width / rig.height, NEAR_M, FAR_M)
     # the rig is rigid: body attitude = yaw then pitch (positive pitch = nose down, about

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from depthtrain.data import DepthSet, TorchDepthSet
 from depthtrain.errors import DatasetError
@@ -45,3 +46,21 @@ def test_augmentation_is_seeded_and_flips_both() -> None:
     assert r1.shape == (3, 8, 10) and float(r1.min()) >= 0 and float(r1.max()) <= 1
     raw = TorchDepthSet(_set(), augment=False)[1][1]
     assert d1.equal(raw) or d1.equal(raw.flip(-1))
+
+
+def test_concat_keeps_a_pair_index_per_capture() -> None:
+    from depthtrain.data import concat
+
+    a, b = _set(4), _set(6)
+    c = concat([a, b], "ab")
+    assert len(c) == 10 and c.pair.tolist() == [0, 0, 1, 1, 2, 2, 3, 3, 4, 4]
+    assert np.array_equal(c.rgb[4:], b.rgb)
+
+
+def test_photometric_augmentation_is_seeded_and_keeps_depth() -> None:
+    ds = _set(2)
+    on = TorchDepthSet(ds, augment=True, seed=3)
+    off = TorchDepthSet(ds, augment=True, seed=3, photometric=False)
+    (r1, d1), (r2, _d2), (r3, d3) = on[0], on[0], off[0]
+    assert torch.equal(r1, r2) and not torch.equal(r1, r3)
+    assert torch.equal(d1, d3) and float(r1.min()) >= 0.0 and float(r1.max()) <= 1.0

@@ -48,3 +48,11 @@ def test_render_dense_variant_deterministic(tmp_path: Path) -> None:
 
     b = DepthSet.load(p)
     assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.depth, b.depth)
+
+
+def test_varied_presets_never_include_the_unseen_ones() -> None:
+    from depthtrain.harness_data import _VARIANTS, HARNESS_UNSEEN_WORLDS, HARNESS_VARIED_WORLDS
+
+    assert not set(HARNESS_VARIED_WORLDS) & set(HARNESS_UNSEEN_WORLDS)
+    assert not {base for base, _ in _VARIANTS.values()} & set(HARNESS_UNSEEN_WORLDS)
+    assert all("texture" not in over for _, over in _VARIANTS.values())

@@ -53,3 +53,30 @@ def test_poses_keep_clear_of_obstacles() -> None:
 def test_unknown_style_is_named() -> None:
     with pytest.raises(TrainConfigError, match="moon"):
         build_scene("moon", 0)
+
+
+def test_varied_worlds_differ_and_stay_clear_of_the_unseen_sets() -> None:
+    from depthtrain.scenes import STYLES, varied_spec
+
+    specs = [varied_spec(np.random.default_rng([s, 4])) for s in range(40)]
+    unseen = STYLES["unseen_texture"], STYLES["unseen_objects"]
+    for sp in specs:
+        assert sp.texture not in {u.texture for u in unseen} | {"noise"}
+        assert sp.ground_texture not in {u.ground_texture for u in unseen}
+        assert set(sp.obstacles) <= {"cylinder", "box"}
+        assert (sp.hfov_deg, sp.yaw_deg) == (STYLES["forest"].hfov_deg, STYLES["forest"].yaw_deg)
+        assert 0.0 < sp.radius_m[0] < sp.radius_m[1] <= 1.0
+    assert len({sp.texture for sp in specs}) >= 4 and len({sp.ground_texture for sp in specs}) >= 4
+    assert len({sp.light_dir for sp in specs}) == len(specs)
+    a = render_set(["varied"], [8], 1, 64, 48, seed=1, name="a")
+    b = render_set(["varied"], [8], 1, 64, 48, seed=1, name="b")
+    c = render_set(["varied"], [9], 1, 64, 48, seed=1, name="c")
+    assert np.array_equal(a.rgb, b.rgb) and not np.array_equal(a.rgb, c.rgb)
+
+
+def test_a_new_style_does_not_move_the_existing_worlds() -> None:
+    from depthtrain.scenes import _STYLE_STREAM
+
+    # the test sets and the shipped weights' data were drawn with these streams (sorted names)
+    assert {k: v for k, v in _STYLE_STREAM.items() if k != "varied"} == {
+        "forest": 0, "unseen_objects": 1, "unseen_texture": 2, "urban": 3}
