@@ -135,6 +135,7 @@ def evaluate_set(
     mono_m: list[DepthMetrics] = []
     ref_m: list[DepthMetrics] = []
     ideal_m: list[DepthMetrics] = []
+    oracle_m: list[DepthMetrics] = []
     refiner = StackRefiner(rig, cfg) if refine and estimator is not None else None
     for p in sorted(set(data.pair.tolist())):
         idx = _pair_indices(data, p)
@@ -147,13 +148,25 @@ def evaluate_set(
         if refiner is not None:
             _add_metrics(ref_m, refiner.refine_pair((data.rgb[idx[0]], data.rgb[idx[1]]), (preds[0], preds[1])), gts)
             _add_metrics(ideal_m, refiner.refine_pair_ideal((gts[0], gts[1]), (preds[0], preds[1]), seed=int(p)), gts)
+            _add_metrics(oracle_m, oracle_scale_pair(gts, preds), gts)
     out: dict[str, object] = {"mono": mean_metrics(mono_m).as_dict(), "images": len(mono_m)}
     if refiner is not None:
         out["refined"] = mean_metrics(ref_m).as_dict()
         out["ideal_points"] = mean_metrics(ideal_m).as_dict()
+        out["oracle_scale"] = mean_metrics(oracle_m).as_dict()
         out["refine_updated_pairs"] = refiner.n_updated
         out["refine_skipped_pairs"] = refiner.n_skipped
     return out
+
+
+def oracle_scale_pair(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """Both images of a pair times ONE scale, the median ratio of ground truth to prediction over
+    all their valid pixels (not only the overlap): the best a refinement with one scale per frame
+    (``refine.model: scale``) could do with this mono depth; it measures the mono depth's shape."""
+    ratios = [np.log(g[v]) - np.log(np.maximum(pr[v], 1e-3))
+              for g, pr in zip(gts, preds, strict=True) if (v := (g > 0) & (g <= MAX_DEPTH_M)).any()]
+    k = float(np.exp(np.median(np.concatenate(ratios)))) if ratios else 1.0
+    return [(k * pr).astype(np.float32) for pr in preds]
 
 
 def time_pair_ms(est: CnnDepthEstimator, width: int, height: int, reps: int = 30) -> float:
@@ -326,7 +339,12 @@ def render_markdown(rep: dict[str, object]) -> str:
         "up-sampled; stereo runs at 320x240. \"Ideal overlap points\" replaces the stereo by "
         "200 ground-truth points (3 % noise) drawn from the stereo overlap of the pair and fits "
         "d = s·d̂ + t by OLS: the best any refinement from the overlap could do with this mono "
-        "depth (it separates stereo errors from errors of the mono depth's shape).",
+        "depth (it separates stereo errors from errors of the mono depth's shape). \"One scale "
+        "per pair\" multiplies both images by the median ratio of ground truth to mono depth over "
+        "all their valid pixels: the bound of a one-scale refinement (`refine.model: scale`); "
+        "what it leaves is the mono depth's shape, which no global s, t can fix. \"Proposed "
+        "refinement\" rows (ci/eval_depth --propose) refine with the named keys changed: a "
+        "measured proposal, not what flies.",
         "",
     ]
     for res_name, res in tables.items():
@@ -335,8 +353,9 @@ def render_markdown(rep: dict[str, object]) -> str:
             f"{SPLIT_TITLES[s]} δ1 | AbsRel | RMSE (m)" for s in splits) + " |"
         sep = "|" + "---|" * (1 + 3 * len(splits))
         titles = {"mono": "mono only", "refined": "with the stack's refinement",
-                  "ideal_points": "LS scale/offset fit to ideal overlap points (refinement upper bound)"}
-        for kind in ("mono", "refined", "ideal_points"):
+                  "ideal_points": "LS scale/offset fit to ideal overlap points (refinement upper bound)",
+                  "oracle_scale": "one scale per pair from the whole images' ground truth (bound of a one-scale refinement)"}
+        for kind in ("mono", "refined", "ideal_points", "oracle_scale"):
             lines += [f"## {res_name}, {titles[kind]}", "", head, sep]
             for name in res[splits[0]]:
                 if (kind != "mono" and name == "median") or (kind != "refined" and name == "ours_proposed"):

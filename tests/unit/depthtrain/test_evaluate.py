@@ -63,3 +63,19 @@ def test_overrides_measure_a_proposed_change_and_are_validated() -> None:
         flying_config(None, ["model=scale"])
     with pytest.raises(ConfigError, match="needs model: scale"):
         flying_config(None, ["refine.points=pixels"])
+
+
+def test_the_one_scale_bound_undoes_a_common_scale_only() -> None:
+    import numpy as np
+
+    from depthtrain.evaluate import oracle_scale_pair
+
+    rng = np.random.default_rng(0)
+    gts = [rng.uniform(1, 30, (12, 16)).astype(np.float32) for _ in range(2)]
+    gts[0][0, :4] = 0.0  # invalid pixels count nowhere
+    out = oracle_scale_pair(gts, [g / 2.5 for g in gts])
+    v = gts[0] > 0
+    assert np.allclose(out[0][v], gts[0][v], rtol=1e-5) and np.allclose(out[1], gts[1], rtol=1e-5)
+    # different scales per image: one scale for the pair cannot undo both
+    out = oracle_scale_pair(gts, [gts[0] / 2.0, gts[1] / 3.0])
+    assert not np.allclose(out[0][v], gts[0][v], rtol=0.05)
