@@ -210,6 +210,17 @@ class CorridorConfig(_Strict):
     stereo_min_elevation_deg: float = Field(
         default=-3.0, ge=-90.0, le=90.0, description="stereo counts on rays at or above this elevation (level frame)"
     )
+    predict_s: float = Field(default=0.0, ge=0.0, description="moving obstacles are met where they will be, this far ahead (0: off)")
+    track_bin_deg: float = Field(default=2.0, gt=0.0, le=30.0, description="bearing bins of the obstacle segments")
+    track_range_m: float = Field(default=8.0, gt=0.0, description="farther points are not tracked")
+    track_max_extent_m: float = Field(default=1.2, gt=0.0, description="wider segments are not tracked")
+    track_width_jump_m: float = Field(default=0.25, gt=0.0, description="a segment this much wider or narrower starts its track again")
+    track_gate_m: float = Field(default=0.6, gt=0.0, description="a segment continues a track predicted this near")
+    track_window_s: float = Field(default=1.0, gt=0.0, description="velocity: slope of the centroids over this window")
+    track_min_hits: int = Field(default=4, ge=3, description="centroids a velocity needs")
+    track_min_speed_mps: float = Field(default=0.6, ge=0.0, description="slower tracks count as static")
+    track_scale_error: float = Field(default=0.3, ge=0.0, lt=1.0, description="range scale error a static object may show")
+    track_persist: int = Field(default=2, ge=1, description="consecutive fast fits before a track counts as moving")
     memory_s: float = Field(default=1.5, ge=0.0, description="remembered points (blind sides only)")
     memory_near_m: float = Field(default=0.3, ge=0.0, description="remembered points nearer are kept even in view")
 

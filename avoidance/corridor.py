@@ -180,6 +180,40 @@ def free_distance(points_fr: F64, headings_rad: F64, radius_m: float, block_k: i
     return np.clip(kth, 0.0, cap_m)
 
 
+def free_distance_moving(
+    points_fr: F64,
+    velocities_fr: F64,
+    headings_rad: F64,
+    radius_m: float,
+    speed_mps: float,
+    horizon_s: float,
+    block_k: int,
+    cap_m: float,
+) -> F64:
+    """Free travel (m) along each heading at ``speed_mps`` before a disc of ``radius_m`` meets
+    the ``block_k``-th moving point (each at its own velocity, body frame) within
+    ``horizon_s``; ``cap_m`` when fewer meet it. A point that crosses the heading after the
+    vehicle has passed, or before it arrives, does not block it."""
+    th = np.asarray(headings_rad, dtype=np.float64).reshape(1, -1)
+    if points_fr.size == 0:
+        return np.full(th.shape[1], cap_m)
+    px, py = points_fr[:, :1], points_fr[:, 1:2]
+    wx = speed_mps * np.cos(th) - velocities_fr[:, :1]  # velocity of the vehicle relative to the point
+    wy = speed_mps * np.sin(th) - velocities_fr[:, 1:2]
+    ww = np.maximum(wx * wx + wy * wy, 1e-12)
+    pw = px * wx + py * wy
+    pp = px * px + py * py - radius_m * radius_m
+    disc = pw * pw - ww * pp
+    with np.errstate(invalid="ignore"):
+        # inside the disc already and closing: now; else the first touch, if it closes at all
+        t_hit = np.where(pw <= 0.0, np.inf,
+                         np.where(pp <= 0.0, 0.0, np.where(disc >= 0.0, (pw - np.sqrt(np.maximum(disc, 0.0))) / ww, np.inf)))
+    d = np.where(t_hit <= horizon_s, speed_mps * t_hit, np.inf)
+    k = min(block_k, d.shape[0])
+    kth = np.partition(d, k - 1, axis=0)[k - 1]
+    return np.clip(kth, 0.0, cap_m)
+
+
 @dataclass
 class CorridorPlanner:
     """The corridor law's state: previous course, blocked side, point memory (NED)."""
@@ -193,6 +227,18 @@ class CorridorPlanner:
     blocked_side: int = 0  # +1 right, -1 left, 0 not blocked
     _mem_ne: F64 = field(default_factory=lambda: np.zeros((0, 2)))  # remembered points, NED (north, east)
     _mem_t: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # their capture ns
+    _moving: tuple[F64, F64] | None = None  # this frame's moving points and their velocities (body frame)
+
+    def _free(self, pts: F64, headings: F64, radius: float) -> F64:
+        """Free distance along ``headings``: the static points', and the moving points' met
+        at full and at half speed (the vehicle may be braking), whichever is least."""
+        cfg = self.cfg
+        free = free_distance(pts, headings, radius, cfg.block_k, cfg.lookahead_m)
+        if self._moving is not None and len(self._moving[0]):
+            for v in (self.avoid.v_max_mps, 0.5 * self.avoid.v_max_mps):
+                free = np.minimum(free, free_distance_moving(
+                    self._moving[0], self._moving[1], headings, radius, v, cfg.predict_s, cfg.block_k, cfg.lookahead_m))
+        return free
 
     def safe_speed(self, free_m: float) -> float:
         """The speed from which the vehicle stops within ``free_m − stop_margin_m``: it reacts
@@ -235,7 +281,11 @@ class CorridorPlanner:
         goal_ne_m: tuple[float, float],
         t_ns: int,
         velocity_ne_mps: tuple[float, float] | None = None,
+        moving_fr: tuple[F64, F64] | None = None,
     ) -> CorridorCommand:
+        """One frame's command. ``points_fr`` are this frame's obstacle points (remembered for
+        later frames); ``moving_fr`` are those of them that move, with their velocities
+        (body frame, forward/right), met where they will be (avoidance/tracks.py)."""
         cfg, av = self.cfg, self.avoid
         remembered = self._remember(points_fr, position_ne_m, yaw_rad, t_ns)
         if log.isEnabledFor(logging.DEBUG) and remembered.size:
@@ -243,6 +293,7 @@ class CorridorPlanner:
             log.debug("corridor remembered nearest (fwd, right) m: %s of %d", np.round(remembered[o], 2).tolist(),
                       len(remembered))
         pts = np.concatenate([points_fr, remembered]) if remembered.size else points_fr
+        self._moving = moving_fr
         dn, de = goal_ne_m[0] - position_ne_m[0], goal_ne_m[1] - position_ne_m[1]
         dist = math.hypot(dn, de)
         psi_g = math.atan2(de, dn)
@@ -261,14 +312,14 @@ class CorridorPlanner:
         # comfortable (wider) corridor is not free pay comfort_cost: a short squeeze beats a
         # long detour, a wide gap beats a tight one
         radius = cfg.radius_m
-        free = free_distance(pts, cand, radius, cfg.block_k, cap)
+        free = self._free(pts, cand, radius)
         if not (free >= need).any() and cfg.min_radius_m < cfg.radius_m:
             radius = cfg.min_radius_m
-            free = free_distance(pts, cand, radius, cfg.block_k, cap)
+            free = self._free(pts, cand, radius)
         feasible = free >= need
         tight = np.zeros_like(cand)
         if cfg.comfort_cost > 0 and cfg.comfort_radius_m > radius:
-            tight = (free_distance(pts, cand, cfg.comfort_radius_m, cfg.block_k, cap) < need).astype(np.float64)
+            tight = (self._free(pts, cand, cfg.comfort_radius_m) < need).astype(np.float64)
         blocked = False
         if feasible.any():
             # hysteresis against the previous CHOICE, not the rate-limited course: with two gaps
@@ -304,7 +355,7 @@ class CorridorPlanner:
             course = wrap_pi(self.course_prev + float(np.clip(wrap_pi(chosen - self.course_prev), -max_step, max_step)))
         self.course_prev = course
         th_course = wrap_pi(course - yaw_rad)
-        free_course = float(free_distance(pts, np.array([th_course]), radius, cfg.block_k, cap)[0])
+        free_course = float(self._free(pts, np.array([th_course]), radius)[0])
         if abs(th_course) > self.view_half_rad:
             free_course = min(free_course, cfg.blocked_free_m)  # not seen now: creep only
         v = 0.0
@@ -316,7 +367,7 @@ class CorridorPlanner:
                 # while it turns, it sweeps every direction between the two: check them all
                 th_vel = wrap_pi(math.atan2(velocity_ne_mps[1], velocity_ne_mps[0]) - yaw_rad)
                 sweep = th_vel + np.linspace(0.0, 1.0, 7) * wrap_pi(th_course - th_vel)
-                free_vel = float(np.min(free_distance(pts, sweep, cfg.min_radius_m, cfg.block_k, cap)))
+                free_vel = float(np.min(self._free(pts, sweep, cfg.min_radius_m)))
                 v = min(v, self.safe_speed(free_vel))
             if av.arrival_gain_per_s > 0:
                 v = min(v, av.arrival_gain_per_s * dist)

@@ -40,6 +40,7 @@ from avoidance.mono import MonoDepthEstimator
 from avoidance.refine import ScaleOffsetFilter, UpdateResult, reliable_points
 from avoidance.stereo import StereoDepth
 from avoidance.superpixels import Superpixels
+from avoidance.tracks import MotionTracker
 
 log = logging.getLogger("avoidance")
 
@@ -139,6 +140,7 @@ class AvoidancePipeline:
             CorridorPlanner(cfg.corridor, cfg.avoid, geo0.view_half_rad) if cfg.avoid.law == "corridor" else None
         )
         self._stereo_prev_ne: F64 = np.zeros((0, 2))  # last frame's stereo points (NED), to confirm
+        self.tracker = MotionTracker(cfg.corridor)
 
     def _geometry(self, width: int, height: int) -> _Geometry:
         key = (width, height)
@@ -263,6 +265,26 @@ class AvoidancePipeline:
         d2 = ((ne[:, None, :] - prev[None, :, :]) ** 2).sum(axis=2).min(axis=1)
         return pts_fr[d2 <= self.cfg.corridor.stereo_confirm_m**2]
 
+    def _moving(self, pts_fr: F64, n: float, e: float, yaw: float, t_ns: int,
+                velocity_ne_mps: tuple[float, float] | None) -> tuple[F64, F64] | None:
+        """This frame's moving obstacle points and their velocities (body frame,
+        forward/right; avoidance/tracks.py), or None with ``corridor.predict_s`` 0."""
+        if self.cfg.corridor.predict_s <= 0:
+            return None
+        c, s = math.cos(yaw), math.sin(yaw)
+        ne = np.stack([n + pts_fr[:, 0] * c - pts_fr[:, 1] * s, e + pts_fr[:, 0] * s + pts_fr[:, 1] * c], axis=1)
+        self.tracker.update(ne, (n, e), t_ns, velocity_ne_mps)
+        p_ne, v_ne = self.tracker.moving_points()
+        if log.isEnabledFor(logging.DEBUG):
+            for cen, v_track in self.tracker.moving_tracks():
+                log.debug("corridor moving t=%.2f at ne=(%.2f,%.2f) v=(%.2f,%.2f)", t_ns * 1e-9, *cen, *v_track)
+        if not len(p_ne):
+            return None
+        dn, de = p_ne[:, 0] - n, p_ne[:, 1] - e
+        body = np.stack([dn * c + de * s, -dn * s + de * c], axis=1)
+        vel = np.stack([v_ne[:, 0] * c + v_ne[:, 1] * s, -v_ne[:, 0] * s + v_ne[:, 1] * c], axis=1)
+        return body, vel
+
     def _corridor_step(
         self,
         per: Perception,
@@ -299,7 +321,8 @@ class AvoidancePipeline:
                     pts = np.concatenate([pts, conf])
         else:
             pts = np.zeros((0, 2))
-        cmd = self.corridor.step(pts, (n, e), yaw_rad, goal_ne_m, t_ns, velocity_ne_mps)
+        moving = self._moving(pts, n, e, yaw_rad, t_ns, velocity_ne_mps)
+        cmd = self.corridor.step(pts, (n, e), yaw_rad, goal_ne_m, t_ns, velocity_ne_mps, moving)
         if log.isEnabledFor(logging.DEBUG) and pts.size:
             order = np.argsort(np.hypot(pts[:, 0], pts[:, 1]))[:4]
             log.debug("corridor nearest points (fwd, right) m: %s", np.round(pts[order], 2).tolist())

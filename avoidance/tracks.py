@@ -1,0 +1,223 @@
+"""Moving obstacles: clusters of obstacle points tracked from frame to frame in NED.
+
+The corridor law plans in a static world: a person walking across the path is planned
+around where it is now, and walks into the corridor the vehicle chose. This module gives
+each compact segment of this frame's obstacle points a velocity; the law then meets those
+points where they will be when the vehicle gets there, up to ``predict_s`` ahead
+(``avoidance.corridor.free_distance_moving``).
+
+1. **Segments.** This frame's points (NED) within ``track_range_m`` are split by bearing
+   around the vehicle into the visible faces of objects (:func:`segments`). Segments wider
+   than ``track_max_extent_m`` are walls, hedges or merged trunks: they are not tracked
+   (their centroid moves with what the view cuts of them, not with them).
+2. **Association.** Each segment takes the nearest track whose predicted centroid lies
+   within ``track_gate_m``, each track at most one segment (greedy, nearest pair first).
+   Unmatched segments start tracks; tracks unmatched for ``track_window_s`` are dropped.
+   A segment whose extent differs by more than ``track_width_jump_m`` from its track's last
+   one is two objects merging or one splitting: its track starts again (the centroid jumps).
+3. **Velocity.** The least-squares slope of the track's centroids over the last
+   ``track_window_s`` (at least ``track_min_hits`` of them), less what range errors alone
+   make (:meth:`MotionTracker._observable`). A track counts as moving after
+   ``track_persist`` consecutive fits above ``track_min_speed_mps``.
+
+Limits: motion along the vehicle's own velocity is not observable this way (a person
+walking head-on is planned as static), and a segment merged with a trunk behind it is not
+tracked.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from avoidance.config import CorridorConfig
+
+F64 = NDArray[np.float64]
+
+
+@dataclass
+class _Track:
+    t_ns: list[int]
+    c_ne: list[tuple[float, float]]
+    missed_since_ns: int | None = None
+    fast_fits: int = 0  # consecutive fits above track_min_speed_mps
+    width_m: float = 0.0  # its segment's extent when last seen
+    points_ne: F64 = field(default_factory=lambda: np.zeros((0, 2)))  # its segment's points when last seen
+    velocity: F64 = field(default_factory=lambda: np.zeros(2))
+    moving: bool = False
+
+    def predict(self, t_ns: int) -> F64:
+        dt = (t_ns - self.t_ns[-1]) * 1e-9
+        return np.asarray(self.c_ne[-1]) + self.velocity * dt
+
+
+def segments(points_ne: F64, position_ne: tuple[float, float], cfg: CorridorConfig) -> tuple[NDArray[np.int32], int]:
+    """Obstacle segments of one frame: label per point (−1: in none) and their number.
+
+    Around the vehicle, bearings are binned by ``track_bin_deg``; each bin keeps its nearest
+    point within ``track_range_m``. Neighbouring bins whose nearest ranges differ by less than
+    max(0.3 m, 15 %) form one segment (an object's visible face); the points of a bin that lie
+    within 0.4 m behind its nearest one belong to it. The nearest range per bearing is what
+    the network and stereo get right; the points behind it smear along the ray."""
+    lab = np.full(len(points_ne), -1, dtype=np.int32)
+    if len(points_ne) == 0:
+        return lab, 0
+    d = points_ne - np.asarray(position_ne, dtype=np.float64)
+    r = np.hypot(d[:, 0], d[:, 1])
+    nb = max(4, int(round(360.0 / cfg.track_bin_deg)))
+    bi = np.floor((np.arctan2(d[:, 1], d[:, 0]) + math.pi) / (2.0 * math.pi) * nb).astype(np.int64) % nb
+    rmin = np.full(nb, np.inf)
+    np.minimum.at(rmin, bi, np.where(r <= cfg.track_range_m, r, np.inf))
+    occ = np.isfinite(rmin)
+    if not occ.any():
+        return lab, 0
+    seg = np.full(nb, -1, dtype=np.int64)
+    start = 0 if occ.all() else int(np.argmin(occ))  # begin on an empty bin: segments do not wrap
+    k, prev = -1, -1
+    for j in range(nb):
+        i = (start + j) % nb
+        if not occ[i]:
+            prev = -1
+            continue
+        if prev < 0 or abs(rmin[i] - rmin[prev]) > max(0.3, 0.15 * rmin[i]):
+            k += 1
+        seg[i] = k
+        prev = i
+    member = occ[bi] & (r <= rmin[bi] + 0.4) & (r <= cfg.track_range_m)
+    lab[member] = seg[bi[member]]
+    return lab, k + 1
+
+
+class MotionTracker:
+    """Tracks of this frame's obstacle clusters (NED) and their velocities."""
+
+    def __init__(self, cfg: CorridorConfig) -> None:
+        self.cfg = cfg
+        self.tracks: list[_Track] = []
+        self._t_ns = 0
+
+    def update(self, points_ne: F64, position_ne: tuple[float, float], t_ns: int,
+               velocity_ne: tuple[float, float] | None = None) -> None:
+        """Segment this frame's points (NED), continue or start tracks, refit velocities."""
+        cfg = self.cfg
+        lab, n = segments(points_ne, position_ne, cfg)
+        self._t_ns = t_ns
+        cents = np.zeros((0, 2))
+        ids = np.zeros(0, dtype=np.int64)
+        widths = np.zeros(0)
+        member = lab >= 0
+        if n and member.any():
+            lm, pm = lab[member], points_ne[member]
+            cnt = np.bincount(lm, minlength=n).astype(np.float64)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                cen = np.stack([np.bincount(lm, pm[:, i], minlength=n) for i in (0, 1)], axis=1) / cnt[:, None]
+            lo = np.full((n, 2), np.inf)
+            hi = np.full((n, 2), -np.inf)
+            np.minimum.at(lo, lm, pm)
+            np.maximum.at(hi, lm, pm)
+            width = np.max(hi - lo, axis=1)
+            small = (cnt > 0) & (width <= cfg.track_max_extent_m)
+            cents, ids, widths = cen[small], np.flatnonzero(small), width[small]
+        window_ns = int(cfg.track_window_s * 1e9)
+        free_tracks = list(self.tracks)
+        used_c: set[int] = set()
+        used_t: set[int] = set()
+        if len(cents) and free_tracks:
+            preds = np.stack([tr.predict(t_ns) for tr in free_tracks])
+            dist = np.hypot(cents[:, None, 0] - preds[None, :, 0], cents[:, None, 1] - preds[None, :, 1])
+            cand = np.argwhere(dist <= cfg.track_gate_m)
+            order = np.argsort(dist[cand[:, 0], cand[:, 1]], kind="stable")
+            for ci, ti in cand[order].tolist():
+                if ci in used_c or ti in used_t:
+                    continue
+                used_c.add(ci)
+                used_t.add(ti)
+                tr = free_tracks[ti]
+                if abs(float(widths[ci]) - tr.width_m) > cfg.track_width_jump_m:
+                    # two objects merged into one segment, or one split: a new object
+                    tr.t_ns, tr.c_ne, tr.fast_fits = [], [], 0
+                tr.width_m = float(widths[ci])
+                tr.t_ns.append(t_ns)
+                tr.c_ne.append((float(cents[ci][0]), float(cents[ci][1])))
+                tr.missed_since_ns = None
+                tr.points_ne = points_ne[lab == ids[ci]]
+                self._fit(tr, position_ne, t_ns, velocity_ne)
+        kept: list[_Track] = []
+        for ti, tr in enumerate(free_tracks):
+            if ti not in used_t:
+                tr.missed_since_ns = tr.missed_since_ns if tr.missed_since_ns is not None else t_ns
+                if t_ns - tr.missed_since_ns >= window_ns:
+                    continue
+            kept.append(tr)
+        for ci, c in enumerate(cents):
+            if ci not in used_c:
+                kept.append(_Track([t_ns], [(float(c[0]), float(c[1]))], points_ne=points_ne[lab == ids[ci]],
+                                   width_m=float(widths[ci])))
+        self.tracks = kept
+
+    def _fit(self, tr: _Track, position_ne: tuple[float, float], t_ns: int,
+             velocity_ne: tuple[float, float] | None) -> None:
+        cfg = self.cfg
+        horizon = t_ns - int(cfg.track_window_s * 1e9)
+        keep = [i for i, t in enumerate(tr.t_ns) if t >= horizon]
+        tr.t_ns = [tr.t_ns[i] for i in keep]
+        tr.c_ne = [tr.c_ne[i] for i in keep]
+        tr.velocity, slowest = np.zeros(2), 0.0
+        if len(tr.t_ns) >= cfg.track_min_hits:
+            t = (np.asarray(tr.t_ns, dtype=np.float64) - tr.t_ns[-1]) * 1e-9
+            c = np.asarray(tr.c_ne)
+            tc = t - t.mean()
+            stt = float(tc @ tc)
+            if stt > 0:
+                tr.velocity, slowest = self._observable(tc, stt, c, position_ne, velocity_ne)
+        fast = slowest >= cfg.track_min_speed_mps
+        tr.fast_fits = tr.fast_fits + 1 if fast else 0
+        tr.moving = tr.fast_fits >= cfg.track_persist
+
+    def _observable(self, tc: F64, stt: float, c: F64, position_ne: tuple[float, float],
+                    velocity_ne: tuple[float, float] | None) -> tuple[F64, float]:
+        """The object's velocity (the centroids' least-squares slope, its noisy part along the
+        line of sight shrunk) and the slowest speed that explains that slope.
+
+        Two errors move a static object's centroid: range noise, along the line of sight (that
+        component shrinks by 3 of its standard errors), and a range scale read (1 + ε) times
+        the truth, which makes the slope (1 + ε)·v − ε·v_vehicle. With |ε| up to
+        ``track_scale_error`` the slowest speed is the smallest |slope + ε·v_vehicle|/(1 + ε):
+        only that decides whether the object moves."""
+        slope: F64 = (tc @ (c - c.mean(axis=0))) / stt
+        resid = c - c.mean(axis=0) - np.outer(tc, slope)
+        los = c[-1] - np.asarray(position_ne, dtype=np.float64)
+        r = float(np.hypot(*los))
+        u = los / r if r > 1e-6 else np.array([1.0, 0.0])
+        v_r = float(slope @ u)
+        res_r = resid @ u
+        se_r = math.sqrt(float(res_r @ res_r) / max(1, len(tc) - 2) / stt)
+        v = slope + (math.copysign(max(0.0, abs(v_r) - 3.0 * se_r), v_r) - v_r) * u
+        v = np.asarray(v, dtype=np.float64)
+        veh = np.zeros(2) if velocity_ne is None else np.asarray(velocity_ne, dtype=np.float64)
+        eps = np.linspace(-self.cfg.track_scale_error, self.cfg.track_scale_error, 13)
+        cand = (v[None, :] + eps[:, None] * veh[None, :]) / (1.0 + eps[:, None])
+        return v, float(np.min(np.hypot(cand[:, 0], cand[:, 1])))
+
+    def moving_points(self) -> tuple[F64, F64]:
+        """The moving tracks' segment points where they are now, and each point's velocity
+        (NED). A moving track missed this frame (for less than ``track_window_s``) gives its
+        points as last seen, moved along its velocity since."""
+        pts: list[F64] = []
+        vel: list[F64] = []
+        for tr in self.tracks:
+            if not tr.moving or not len(tr.points_ne):
+                continue
+            late = (self._t_ns - tr.t_ns[-1]) * 1e-9
+            pts.append(tr.points_ne + late * tr.velocity[None, :])
+            vel.append(np.broadcast_to(tr.velocity, tr.points_ne.shape))
+        if not pts:
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        return np.concatenate(pts), np.concatenate(vel)
+
+    def moving_tracks(self) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+        """(last centroid NED, velocity NED) of the moving tracks."""
+        return [(tr.c_ne[-1], (float(tr.velocity[0]), float(tr.velocity[1]))) for tr in self.tracks if tr.moving]

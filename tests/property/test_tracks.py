@@ -1,0 +1,122 @@
+"""Moving-obstacle tracking of the corridor law (avoidance/tracks.py): static obstacles stay
+static whatever the vehicle does and however wrong the range scale is; an obstacle that
+walks across the path is found, with its velocity, and predicted ahead of itself."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from avoidance.config import CorridorConfig
+from avoidance.corridor import free_distance, free_distance_moving
+from avoidance.tracks import MotionTracker, segments
+
+CFG = CorridorConfig(predict_s=1.5)
+DT_NS = 100_000_000  # 10 Hz
+
+
+def _face(centre: np.ndarray, radius: float, eye: np.ndarray, n: int = 41) -> np.ndarray:
+    """Points on the half of a circle that faces ``eye`` (what a camera sees of a trunk; about
+    as dense as the stack's columns, 0.5° apart, at 1.5 m)."""
+    to_eye = math.atan2(eye[1] - centre[1], eye[0] - centre[0])
+    a = to_eye + np.linspace(-1.2, 1.2, n)
+    return centre + radius * np.stack([np.cos(a), np.sin(a)], axis=1)
+
+
+def _seen(objs: list[np.ndarray], eye: np.ndarray, scale: float, radius: float = 0.25) -> np.ndarray:
+    """The faces of ``objs`` from ``eye``, with every range ``scale`` times the truth."""
+    pts = np.concatenate([_face(c, radius, eye) for c in objs])
+    return eye + scale * (pts - eye)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    speed=st.floats(0.0, 2.0),
+    heading=st.floats(-math.pi, math.pi),
+    scale=st.floats(0.7, 1.3),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_static_obstacles_never_count_as_moving(speed, heading, scale, seed):
+    """A range read ``scale`` times the truth makes a static trunk drift by (scale − 1) times
+    the vehicle's velocity: that is not motion."""
+    rng = np.random.default_rng(seed)
+    objs = [np.array([rng.uniform(2.0, 7.0), rng.uniform(-4.0, 4.0)]) for _ in range(4)]
+    vel = speed * np.array([math.cos(heading), math.sin(heading)])
+    tr = MotionTracker(CFG)
+    for k in range(25):
+        eye = vel * k * 0.1
+        if min(float(np.hypot(*(c - eye))) for c in objs) < 1.0:
+            break  # the vehicle would avoid it (or hit it): not a scene to track through
+        pts = _seen(objs, eye, scale)
+        tr.update(pts, (float(eye[0]), float(eye[1])), k * DT_NS, (float(vel[0]), float(vel[1])))
+        assert tr.moving_tracks() == []
+        assert len(tr.moving_points()[0]) == 0
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    walk=st.floats(0.9, 1.6),
+    side=st.sampled_from([-1.0, 1.0]),
+    vehicle_speed=st.floats(0.0, 1.5),
+    scale=st.floats(0.9, 1.1),
+)
+def test_a_person_crossing_the_path_is_found_and_predicted(walk, side, vehicle_speed, scale):
+    tr = MotionTracker(CFG)
+    found = None
+    for k in range(20):
+        t = k * 0.1
+        eye = np.array([vehicle_speed * t, 0.0])
+        person = np.array([6.0, side * (3.0 - walk * t)])  # walks toward the path (north-east frame)
+        pts = _seen([person], eye, scale)
+        tr.update(pts, (float(eye[0]), float(eye[1])), k * DT_NS, (vehicle_speed, 0.0))
+        if tr.moving_tracks():
+            found = (k, tr.moving_tracks()[0], tr.moving_points())
+            break
+    assert found is not None, "never tracked as moving"
+    k, (_centre, v), (pts, vel) = found
+    assert k <= 8  # within 0.8 s at 10 Hz
+    assert abs(v[0]) < 0.3 and abs(v[1] + side * walk) < 0.35
+    # its points are the person's (as seen, range scale included), each with the track's velocity
+    person = np.array([6.0, side * (3.0 - walk * k * 0.1)])
+    assert np.all(np.hypot(*(pts - person).T) < 0.35 + abs(1.0 - scale) * 7.0)
+    assert np.allclose(vel, v)
+
+
+def test_segments_split_objects_by_bearing_and_range():
+    eye = np.zeros(2)
+    near = _face(np.array([3.0, 0.0]), 0.25, eye)
+    far_behind = _face(np.array([6.0, 0.3]), 0.25, eye)  # same bearings, farther: hidden face
+    side = _face(np.array([0.0, 4.0]), 0.25, eye)
+    lab, n = segments(np.concatenate([near, far_behind, side]), (0.0, 0.0), CFG)
+    assert n == 2
+    a, b, c = lab[: len(near)], lab[len(near): len(near) + len(far_behind)], lab[len(near) + len(far_behind):]
+    assert len(set(a.tolist())) == 1 and a[0] >= 0
+    assert np.all(b == -1)  # behind the nearest range of its bearings: not a face
+    assert len(set(c.tolist())) == 1 and c[0] >= 0 and c[0] != a[0]
+    assert segments(np.zeros((0, 2)), (0.0, 0.0), CFG)[1] == 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), radius=st.floats(0.2, 1.0), speed=st.floats(0.5, 3.0))
+def test_still_points_block_like_static_ones(seed, radius, speed):
+    """With zero velocity a moving point is a static one: the same free distance."""
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-8.0, 8.0, (30, 2))
+    th = np.linspace(-1.4, 1.4, 29)
+    static = free_distance(pts, th, radius, 2, 8.0)
+    moving = free_distance_moving(pts, np.zeros_like(pts), th, radius, speed, 1e6, 2, 8.0)
+    assert np.allclose(static, moving, atol=1e-9)
+
+
+def test_a_crossing_person_blocks_only_when_it_gets_there_in_time():
+    """A person 4 m ahead, 2 m to the left, walking right at 1 m/s reaches the path in 2 s:
+    at 2 m/s the vehicle is there too (blocked short of 4 m); had it walked 4 m/s it would
+    have crossed first (the path is free)."""
+    person = np.tile([[4.0, -2.0]], (2, 1))
+    slow = free_distance_moving(person, np.tile([[0.0, 1.0]], (2, 1)), np.array([0.0]), 0.55, 2.0, 3.0, 2, 8.0)
+    fast = free_distance_moving(person, np.tile([[0.0, 4.0]], (2, 1)), np.array([0.0]), 0.55, 2.0, 3.0, 2, 8.0)
+    assert slow[0] < 4.0
+    assert fast[0] == 8.0
