@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import platform
 import time
 from collections.abc import Callable, Sequence
@@ -254,6 +255,8 @@ def run_evaluation(
         native = CnnDepthEstimator(est.weights_path, native=True)
         timing[f"{name}_320x240_native_ms"] = time_pair_ms(native, 320, 240)
     report["timing_ms"] = timing
+    report["load_average_1min"] = round(os.getloadavg()[0], 2)
+    report["cpu_count"] = os.cpu_count() or 0
     report["conv_timing_untrained"] = bool(timing_only)
     log(f"timing: {timing}")
     lcs = layer_costs([(48, 30, 40), (64, 30, 40), (64, 60, 80)])
@@ -381,7 +384,12 @@ def render_markdown(rep: dict[str, object]) -> str:
             lines.append(f"| {label} | {timing[f'{name}_160x120_ms']:.1f} ms | "
                          f"{timing[f'{name}_320x240_resized_ms']:.1f} ms | "
                          f"{timing[f'{name}_320x240_native_ms']:.1f} ms |")
-    lines += ["", "Targets: <= 25 ms at 160x120 and <= 60 ms at 320x240 on 2 CPU cores.", ""]
+    load, cores = rep.get("load_average_1min"), rep.get("cpu_count")
+    busy = isinstance(load, float) and isinstance(cores, int) and cores > 0 and load > 0.5 * cores
+    lines += ["", f"Load average when timed: {load} on {cores} cores"
+              + (" - other jobs were running: these times are inflated, not a benchmark (the model card "
+                 "has a timing on a quieter machine)." if busy else "."),
+              "", "Targets: <= 25 ms at 160x120 and <= 60 ms at 320x240 on 2 CPU cores.", ""]
     lines += ["## Decoder cost: the paper's f_t against measured FLOPs and time", "",
               "One decoder layer, FLOPs per image (FlopCounterMode counts conv/matmul "
               "multiply-adds as 2 FLOPs; element-wise BN/ReLU/gate are not counted), time for a "
