@@ -1,6 +1,6 @@
 """Ship trained weights: ``python -m depthtrain.ship RUN_CHECKPOINT [--tiny-test-set SPLIT.npz]``.
 
-Copies the checkpoint to fixtures/depthnet/depthnet_small.pt as a float16 state dict (a few MB)
+Copies the checkpoint to fixtures/depthnet/depthnet_small.pt (or ``--out PATH``) as a float16 state dict (a few MB)
 and, optionally, writes the tiny committed test set fixtures/depthnet/tiny_test.npz (a few
 pairs of a test split, < 1 MB) that the unit tests use.
 """
@@ -45,8 +45,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("checkpoint", type=Path)
     ap.add_argument("--tiny-test-set", type=Path, nargs="*", default=[])
     ap.add_argument("--pairs-each", type=int, default=3)
+    ap.add_argument("--out", type=Path, default=None,
+                    help="write the float16 weights here instead of the shipped path (a candidate to "
+                         "evaluate before it replaces the weights every flight uses)")
     args = ap.parse_args(argv)
-    dst = ship_weights(args.checkpoint)
+    dst = ship_weights(args.checkpoint, args.out)
     print(f"shipped {args.checkpoint} -> {dst} ({dst.stat().st_size / 1e6:.2f} MB)")
     if args.tiny_test_set:
         t = tiny_test_set(args.tiny_test_set, args.pairs_each, dst.parent / "tiny_test.npz")
