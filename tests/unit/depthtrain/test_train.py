@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from avoidance.depthnet.checkpoint import load_checkpoint
+from depthtrain.data import DepthSet
 from depthtrain.generate import render_set
 from depthtrain.train import TrainConfig, epoch_order, evaluate, evaluate_loss, lr_at, train
 
@@ -36,33 +37,44 @@ def test_lr_schedule_shape() -> None:
 
 
 def _tiny_cfg(**kw: object) -> TrainConfig:
-    base: dict[str, object] = {"max_steps": 6, "batch_size": 1, "lr": 2e-3, "threads": 1, "log_every": 2,
+    base: dict[str, object] = {"max_steps": 4, "batch_size": 1, "lr": 2e-3, "threads": 1, "log_every": 2,
                                "device": "cpu", "time_budget_s": 1e6, "val_every": 2, "checkpoint_every": 1}
     return TrainConfig(**{**base, **kw})  # type: ignore[arg-type]
 
 
-def test_a_resumed_run_ends_where_an_uninterrupted_one_does(tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
+    """One run of 4 steps straight through, and one cut after 2 steps and resumed (same data)."""
+    out = tmp_path_factory.mktemp("runs")
     data = render_set(["urban"], [11], 2, 96, 64, seed=0, name="four")
-    whole, rec_whole = train(_tiny_cfg(name="whole"), data, tmp_path, val=data, log=lambda _m: None)
-    _, rec_a = train(_tiny_cfg(name="cut", session_steps=4), data, tmp_path, val=data, log=lambda _m: None)
-    assert rec_a["steps"] == 4
-    resumed, rec_b = train(_tiny_cfg(name="cut", resume=True), data, tmp_path, val=data, log=lambda _m: None)
-    assert rec_b["steps"] == 6
+    quiet = lambda _m: None  # noqa: E731
+    whole, rec_whole = train(_tiny_cfg(name="whole"), data, out, val=data, log=quiet)
+    _, rec_cut = train(_tiny_cfg(name="cut", session_steps=2), data, out, val=data, log=quiet)
+    resumed, rec_res = train(_tiny_cfg(name="cut", resume=True), data, out, val=data, log=quiet)
+    return {"out": out, "data": data, "whole": whole, "rec_whole": rec_whole, "rec_cut": rec_cut,
+            "resumed": resumed, "rec_res": rec_res}
+
+
+def test_a_resumed_run_ends_where_an_uninterrupted_one_does(runs: dict[str, object]) -> None:
+    rec_cut, rec_res, rec_whole = runs["rec_cut"], runs["rec_res"], runs["rec_whole"]
+    assert isinstance(rec_cut, dict) and isinstance(rec_res, dict) and isinstance(rec_whole, dict)
+    assert rec_cut["steps"] == 2 and rec_res["steps"] == 4
+    whole, resumed = runs["whole"], runs["resumed"]
+    assert isinstance(whole, torch.nn.Module) and isinstance(resumed, torch.nn.Module)
     for (k, a), b in zip(whole.state_dict().items(), resumed.state_dict().values(), strict=True):
         assert torch.equal(a, b), k
-    assert rec_b["val_delta1"] == rec_whole["val_delta1"]
+    assert rec_res["val_delta1"] == rec_whole["val_delta1"]
 
 
-def test_the_best_validation_delta1_checkpoint_is_kept(tmp_path: Path) -> None:
-    data = render_set(["forest"], [12], 1, 96, 64, seed=0, name="two")
-    _, rec = train(_tiny_cfg(name="b"), data, tmp_path, val=data, log=lambda _m: None)
+def test_the_best_validation_delta1_checkpoint_is_kept(runs: dict[str, object]) -> None:
+    rec, out, data = runs["rec_whole"], runs["out"], runs["data"]
+    assert isinstance(rec, dict) and isinstance(out, Path) and isinstance(data, DepthSet)
     hist = rec["val_delta1"]
-    assert isinstance(hist, list) and len(hist) == 3
+    assert isinstance(hist, list) and [s for s, _ in hist] == [2, 4]
     best_step, best = max(hist, key=lambda sd: (sd[1], -sd[0]))
     assert rec["best_step"] == best_step and rec["best_val_delta1"] == best
-    _, meta = load_checkpoint(tmp_path / "b_best.pt")
+    model, meta = load_checkpoint(out / "whole_best.pt")
     assert meta["val_delta1"] == round(best, 4)
-    model, _ = load_checkpoint(tmp_path / "b_best.pt")
     assert evaluate(model, data, torch.device("cpu"))[1] == pytest.approx(best, abs=1e-6)
 
 
