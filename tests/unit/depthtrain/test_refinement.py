@@ -35,3 +35,22 @@ def test_median_baseline_row_is_evaluated() -> None:
     mono = r["mono"]
     assert isinstance(mono, dict) and 0.0 < mono["delta1"] < 1.0
     assert "refined" not in r and r["images"] == 4
+
+
+def test_the_scale_refinement_recovers_a_scale_where_the_affine_fit_skips() -> None:
+    # forest 20_001: the flying config's affine fit skips both pairs (too few reliable superpixels),
+    # the scale fit updates on the first
+    data = render_set(["forest"], [20_001], 2, 160, 120, seed=0, name="t")
+    proposed = flying_config(None, ["refine.model=scale", "refine.points=pixels", "refine.min_points=60",
+                                    "refine.max_depth_m=4.0", "refine.outlier_rel=0.4"])
+    flying, scale = StackRefiner(RigGeometry(), flying_config()), StackRefiner(RigGeometry(), proposed)
+    for i in (0, 2):
+        gt = (data.depth[i], data.depth[i + 1])
+        ml, mr = (np.where(g > 0, g / 1.6, 0.0).astype(np.float32) for g in gt)
+        flying.refine_pair((data.rgb[i], data.rgb[i + 1]), (ml, mr))
+        before = scale.n_updated
+        rl, _rr = scale.refine_pair((data.rgb[i], data.rgb[i + 1]), (ml, mr))
+        if scale.n_updated > before:  # 160x120 stereo reads this forest ~10 % far: s = 1.78, not 1.6
+            assert 1.6 < scale.pipeline.filter.scale < 1.9
+            assert depth_metrics(rl, gt[0], max_depth_m=40).abs_rel < 0.4 * depth_metrics(ml, gt[0], max_depth_m=40).abs_rel
+    assert flying.n_updated == 0 and scale.n_updated == 1
