@@ -387,8 +387,7 @@ def render_markdown(rep: dict[str, object]) -> str:
     load, cores = rep.get("load_average_1min"), rep.get("cpu_count")
     busy = isinstance(load, float) and isinstance(cores, int) and cores > 0 and load > 0.5 * cores
     lines += ["", f"Load average when timed: {load} on {cores} cores"
-              + (" - other jobs were running: these times are inflated, not a benchmark (the model card "
-                 "has a timing on a quieter machine)." if busy else "."),
+              + (" - other jobs were running: these times are inflated, not a benchmark." if busy else "."),
               "", "Targets: <= 25 ms at 160x120 and <= 60 ms at 320x240 on 2 CPU cores.", ""]
     lines += ["## Decoder cost: the paper's f_t against measured FLOPs and time", "",
               "One decoder layer, FLOPs per image (FlopCounterMode counts conv/matmul "
