@@ -157,8 +157,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="override a key of that config (e.g. refine.model=scale), to measure a "
                         "proposed change; the doc names the overrides")
     e.add_argument("--propose", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="a proposed change of the config: its refinement gets rows of its own beside "
-                        "the flying config's")
+                   help="another configuration (a proposed change, or the one flown before): its "
+                        "refinement gets rows of its own beside the flying config's")
     e.set_defaults(func=cmd_eval)
     args = ap.parse_args(argv)
     return int(args.func(args))

@@ -271,6 +271,18 @@ def run_evaluation(
     return report
 
 
+def _refine_words(rc: object) -> str:
+    """What the refinement of a refine config does, in a few words."""
+    if not isinstance(rc, dict):
+        return "SGBM on the overlap strip"
+    pts = ("every stereo pixel" if rc.get("points") == "pixels"
+           else "SLICO superpixels, reliable points")
+    fit = ("one scale s = exp median log(stereo/mono), t held" if rc.get("model") == "scale"
+           else "weighted OLS s, t with the R^2 test")
+    return (f"SGBM on the overlap strip, {pts}, points beyond {rc.get('max_depth_m')} m cut on the mono "
+            f"side, {round(100 * float(rc.get('outlier_rel', 0.5)))} % gate, {fit}")
+
+
 def _joined(items: object) -> str:
     return " ".join(str(i) for i in items) if isinstance(items, list) else ""
 
@@ -303,7 +315,7 @@ def render_markdown(rep: dict[str, object]) -> str:
     assert isinstance(tables, dict)
     names = {"ours": "Ours (LWA decoder)", "conv3x3": "3x3-conv decoder (Fig. 2b)",
              "median": "Median-depth baseline",
-             "ours_proposed": f"Ours, proposed refinement (`{_joined(rep.get('proposal'))}`)"}
+             "ours_proposed": f"Ours, refined with `{_joined(rep.get('proposal'))}` instead"}
     lines = [
         "# Monocular depth network: our Table II",
         "",
@@ -336,8 +348,8 @@ def render_markdown(rep: dict[str, object]) -> str:
         + "; its refine "
         f"section: {json.dumps(rep.get('refine_config'))}; stereo: {json.dumps(rep.get('stereo_config'))}.",
         "",
-        "\"With refinement\" = the stack's refinement (avoidance.pipeline: SGBM on the overlap "
-        "strip, SLICO superpixels, reliable points, 50 % rule, OLS s/t) with a fresh state per "
+        "\"With refinement\" = the stack's refinement (avoidance.pipeline with the config above: "
+        + _refine_words(rep.get("refine_config")) + ") with a fresh state per "
         "pair. At 320x240 the network runs at its training resolution (160x120) and its depth is "
         "up-sampled; stereo runs at 320x240. \"Ideal overlap points\" replaces the stereo by "
         "200 ground-truth points (3 % noise) drawn from the stereo overlap of the pair and fits "
@@ -345,9 +357,9 @@ def render_markdown(rep: dict[str, object]) -> str:
         "depth (it separates stereo errors from errors of the mono depth's shape). \"One scale "
         "per pair\" multiplies both images by the median ratio of ground truth to mono depth over "
         "all their valid pixels: the bound of a one-scale refinement (`refine.model: scale`); "
-        "what it leaves is the mono depth's shape, which no global s, t can fix. \"Proposed "
-        "refinement\" rows (ci/eval_depth --propose) refine with the named keys changed: a "
-        "measured proposal, not what flies.",
+        "what it leaves is the mono depth's shape, which no global s, t can fix. Rows \"refined "
+        "with ... instead\" (ci/eval_depth --propose) refine with the named keys changed: another "
+        "configuration, measured beside the one that flies (a proposal, or the one flown before).",
         "",
     ]
     for res_name, res in tables.items():
