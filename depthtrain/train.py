@@ -11,8 +11,9 @@ loss / validation history, wall time). Uses a GPU when one is present (``device=
 Resuming (``resume=True``) continues the very same run from ``<name>_state.pt``: the LR
 schedule's progress, the batch order (one seeded permutation per epoch, batches of it skipped
 up to where the state was written) and the augmentation (seeded per epoch and item) are what
-an uninterrupted run would have used, so a run killed and resumed differs from one that was
-not only by the steps it repeats since the last state. The time budget counts the wall time
+an uninterrupted run would have used, so a run killed and resumed repeats the steps since the
+last state and otherwise ends where one that was not killed does (up to float noise: torch's CPU
+kernels are not bit-reproducible from run to run). The time budget counts the wall time
 of all sessions together.
 """
 

@@ -18,9 +18,10 @@ FAST = settings(max_examples=60, deadline=None)
 floats_any = st.floats(allow_nan=True, allow_infinity=True, width=64)
 
 
-def test_the_defaults_are_the_paper_s_fit_on_superpixels() -> None:
-    for cfg in (RefineConfig(), load_config().refine):
-        assert cfg.model == "affine" and cfg.points == "superpixels"
+def test_the_code_defaults_are_the_paper_s_fit_on_superpixels() -> None:
+    # the code keeps eq. (3) on reliable superpixels; default.yaml chooses what flies
+    assert RefineConfig().model == "affine" and RefineConfig().points == "superpixels"
+    assert load_config().refine.points != "pixels" or load_config().refine.model == "scale"
 
 
 def test_pixel_points_need_the_scale_model(tmp_path: object) -> None:

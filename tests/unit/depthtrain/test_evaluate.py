@@ -62,7 +62,7 @@ def test_overrides_measure_a_proposed_change_and_are_validated() -> None:
     with pytest.raises(ConfigError, match="SECTION.KEY=VALUE"):
         flying_config(None, ["model=scale"])
     with pytest.raises(ConfigError, match="needs model: scale"):
-        flying_config(None, ["refine.points=pixels"])
+        flying_config(None, ["refine.points=pixels", "refine.model=affine"])
 
 
 def test_the_one_scale_bound_undoes_a_common_scale_only() -> None:

@@ -10,12 +10,18 @@ from depthtrain.generate import render_set
 from depthtrain.refinement import StackRefiner
 from depthtrain.scenes import RigGeometry
 
+# the refine keys flown until the scale fit (815b7c7): eq. (3) on reliable superpixels
+AFFINE = ["refine.model=affine", "refine.points=superpixels", "refine.min_points=8", "refine.outlier_rel=0.5",
+          "refine.max_depth_m=5.0"]
+SCALE = ["refine.model=scale", "refine.points=pixels", "refine.min_points=60", "refine.max_depth_m=4.0",
+         "refine.outlier_rel=0.4"]
+
 
 def test_refinement_recovers_scale_and_offset() -> None:
-    # the flying config (texture mask, 5 m cut, R^2 test) skips most procedural forest pairs
+    # the affine fit (texture mask, 5 m cut, R^2 test) skips most procedural forest pairs
     # (docs/depth.md); this world's two pairs both update
     data = render_set(["forest"], [20_004], 2, 320, 240, seed=0, name="t")
-    ref = StackRefiner(RigGeometry(width=320, height=240), flying_config())
+    ref = StackRefiner(RigGeometry(width=320, height=240), flying_config(None, AFFINE))
     gains = []
     for i in (0, 2):
         gt = (data.depth[i], data.depth[i + 1])
@@ -38,19 +44,18 @@ def test_median_baseline_row_is_evaluated() -> None:
 
 
 def test_the_scale_refinement_recovers_a_scale_where_the_affine_fit_skips() -> None:
-    # forest 20_001: the flying config's affine fit skips both pairs (too few reliable superpixels),
-    # the scale fit updates on the first
+    # forest 20_001: the affine fit skips both pairs (too few reliable superpixels), the scale fit
+    # (what flies since 815b7c7) updates on the first
     data = render_set(["forest"], [20_001], 2, 160, 120, seed=0, name="t")
-    proposed = flying_config(None, ["refine.model=scale", "refine.points=pixels", "refine.min_points=60",
-                                    "refine.max_depth_m=4.0", "refine.outlier_rel=0.4"])
-    flying, scale = StackRefiner(RigGeometry(), flying_config()), StackRefiner(RigGeometry(), proposed)
+    affine = StackRefiner(RigGeometry(), flying_config(None, AFFINE))
+    scale = StackRefiner(RigGeometry(), flying_config(None, SCALE))
     for i in (0, 2):
         gt = (data.depth[i], data.depth[i + 1])
         ml, mr = (np.where(g > 0, g / 1.6, 0.0).astype(np.float32) for g in gt)
-        flying.refine_pair((data.rgb[i], data.rgb[i + 1]), (ml, mr))
+        affine.refine_pair((data.rgb[i], data.rgb[i + 1]), (ml, mr))
         before = scale.n_updated
         rl, _rr = scale.refine_pair((data.rgb[i], data.rgb[i + 1]), (ml, mr))
         if scale.n_updated > before:  # 160x120 stereo reads this forest ~10 % far: s = 1.78, not 1.6
             assert 1.6 < scale.pipeline.filter.scale < 1.9
             assert depth_metrics(rl, gt[0], max_depth_m=40).abs_rel < 0.4 * depth_metrics(ml, gt[0], max_depth_m=40).abs_rel
-    assert flying.n_updated == 0 and scale.n_updated == 1
+    assert affine.n_updated == 0 and scale.n_updated == 1
