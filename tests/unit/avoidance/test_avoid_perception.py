@@ -76,7 +76,12 @@ def test_stereo_rejects_a_rig_without_overlap() -> None:
 
 
 def test_refinement_recovers_oracle_scale_and_offset() -> None:
-    cfg = load_config()
+    """The affine fit (eq. 3 on reliable superpixels, the paper's refinement) recovers the
+    oracle's scale and offset."""
+    flying = load_config()
+    refine = flying.refine.model_copy(update={"model": "affine", "points": "superpixels", "min_points": 8,
+                                              "outlier_rel": 0.5, "max_depth_m": 5.0})
+    cfg = flying.model_copy(update={"refine": refine})
     c = RigCalibration.symmetric(320, 240)
     panels = [Panel(2.0, -0.6, 0.0, -1, 1), Panel(3.5, 0.0, 0.7, -1, 1), Panel(5.0, -1.5, -0.6, -1, 1)]
     rgb, dep = render(Scene(panels=panels, far_wall_m=7.0, ground_z_m=-1.4), c)
@@ -91,6 +96,25 @@ def test_refinement_recovers_oracle_scale_and_offset() -> None:
     s, t = pipe.filter.scale, pipe.filter.offset_m
     per2 = pipe.perceive({LEFT: rgb[LEFT]}, {LEFT: dep[LEFT]}, 100_000_000)
     assert per2.update is None and (pipe.filter.scale, pipe.filter.offset_m) == (s, t)
+
+
+def test_flying_scale_refinement_recovers_an_oracle_scale() -> None:
+    """The flying config's scale fit on stereo pixels recovers a pure scale error of the mono
+    depth (it holds t, so an oracle offset is not its job)."""
+    cfg = load_config()
+    assert (cfg.refine.model, cfg.refine.points) == ("scale", "pixels")
+    oracle = cfg.mono.oracle.model_copy(update={"offset_m": 0.0})
+    c = RigCalibration.symmetric(320, 240)
+    panels = [Panel(2.0, -0.6, 0.0, -1, 1), Panel(3.5, 0.0, 0.7, -1, 1), Panel(5.0, -1.5, -0.6, -1, 1)]
+    rgb, dep = render(Scene(panels=panels, far_wall_m=7.0, ground_z_m=-1.4), c)
+    pipe = AvoidancePipeline(c, cfg, OracleDepthEstimator(oracle, seed=3))
+    per = pipe.perceive(rgb, dep, 0)
+    assert per.update is not None and per.update.updated
+    assert pipe.filter.scale == pytest.approx(oracle.scale, rel=0.03)  # measured 1.696 for 1.7
+    assert pipe.filter.offset_m == 0.0
+    m = np.isfinite(dep[LEFT]) & (dep[LEFT] < 6)
+    rel = np.abs(per.refined_m[LEFT][m] - dep[LEFT][m]) / dep[LEFT][m]
+    assert float(np.median(rel)) < 0.04  # measured 0.014
 
 
 def test_filter_first_order_step() -> None:
