@@ -14,6 +14,19 @@ Geometry (all documented in the calibration file the stack reads):
 * Depth images are **z-depth** (along the optical axis) in metres, float32, converted from the
   OpenGL depth buffer with ``z = far * near / (far - (far - near) * d)``. Pixels that see
   nothing (sky) read ``far_m``.
+
+Two camera models (``StereoRig(camera_model=...)``), the same poses and fields of view:
+
+* ``calibrated`` (flights): view and projection matrices computed from the calibration in
+  double precision, so a rendered pixel is exactly where ``K`` and ``T_body_camera`` put it;
+  distortion supported.
+* ``pybullet``: PyBullet's own camera helpers, ``computeViewMatrix`` (eye, a point one metre
+  along the optical axis, the camera's up) and ``computeProjectionMatrixFOV`` (the
+  calibration's vertical FOV), which work in float32: the matrices differ from the calibrated
+  ones in the last bits, which moves a few edge pixels. Ideal pinholes only. depthtrain's
+  procedural data sets were rendered this way; the model keeps them reproducible.
+
+A render has TinyRenderer's default light and no shadows unless given a :class:`Lighting`.
 """
 
 from __future__ import annotations
@@ -36,6 +49,7 @@ from vehicle.lens import N_COEFFS, LensRender, distort_normalized, has_distortio
 
 F64 = NDArray[np.float64]
 CameraName = Literal["left", "right"]
+CameraModel = Literal["calibrated", "pybullet"]
 CAMERA_IDS: dict[str, int] = {"left": 0, "right": 1}
 
 RESOLUTIONS: dict[str, tuple[int, int]] = {"160x120": (160, 120), "320x240": (320, 240), "640x480": (640, 480)}
@@ -155,6 +169,12 @@ def _rot_y(a: float) -> F64:
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
+def rotation_yaw_pitch(yaw_rad: float, pitch_rad: float) -> F64:
+    """R_enu_flu of a body yawed ``yaw_rad`` (about ENU z, 0 = east) then pitched ``pitch_rad``
+    (about body y; positive = nose down), no roll."""
+    return _rot_z(yaw_rad) @ _rot_y(pitch_rad)
+
+
 @dataclass(frozen=True)
 class CameraCalibration:
     camera_matrix: F64  # 3×3 K
@@ -257,6 +277,36 @@ class PoseSource(Protocol):
         ...
 
 
+@dataclass(frozen=True)
+class StaticPose:
+    """A :class:`PoseSource` without a simulation: a body pose in a client built by other means."""
+
+    client_id: int
+    position_enu_m: F64
+    R_enu_flu: F64
+    time_ns: int = 0
+
+    def body_pose(self) -> tuple[F64, F64]:
+        return self.position_enu_m, self.R_enu_flu
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """TinyRenderer's directional light of a render, and whether it casts shadows."""
+
+    direction_enu: tuple[float, float, float]  # toward the light
+    color_rgb: tuple[float, float, float]
+    ambient: float
+    diffuse: float
+    shadow: bool = True
+
+    def camera_image_args(self) -> dict[str, Any]:
+        """The keyword arguments of ``p.getCameraImage`` that set this light."""
+        return {"lightDirection": list(self.direction_enu), "lightColor": list(self.color_rgb),
+                "lightAmbientCoeff": self.ambient, "lightDiffuseCoeff": self.diffuse,
+                "shadow": int(self.shadow)}
+
+
 def build_calibration(preset: RigPreset, width: int, height: int) -> RigCalibration:
     hfov = math.radians(preset.hfov_deg)
     f = (width / 2.0) / math.tan(hfov / 2.0)
@@ -303,22 +353,28 @@ class StereoRig:
     """Renders both cameras at the body's current pose. Created by :class:`~vehicle.sim.Simulation`."""
 
     def __init__(self, preset: RigPreset, width: int, height: int, renderer: int = p.ER_TINY_RENDERER,
-                 calibration: RigCalibration | None = None) -> None:
+                 calibration: RigCalibration | None = None, camera_model: CameraModel = "calibrated") -> None:
         self.preset = preset
         self.width = width
         self.height = height
         self.renderer = renderer
+        self.camera_model = camera_model
         self.calibration = build_calibration(preset, width, height) if calibration is None else calibration
         #: distorted cameras: the wide pinhole render and its remap (vehicle.lens)
         self.lens: dict[str, LensRender] = {
             n: lens_render(c.camera_matrix, c.distortion_model, c.distortion, width, height, f"rig camera {n}")
             for n, c in self.calibration.cameras.items() if has_distortion(c.distortion, c.distortion_model)
         }
-        self._proj = {}
+        if camera_model == "pybullet" and self.lens:
+            raise ConfigError(f"rig {preset.name!r}: the pybullet camera model renders ideal pinholes only")
+        self._proj: dict[str, Any] = {}
         for n, c in self.calibration.cameras.items():
             lens = self.lens.get(n)
             k, (w, h) = (c.camera_matrix, (width, height)) if lens is None else (lens.render_k, lens.render_size)
-            self._proj[n] = opengl_projection(k, w, h, preset.near_m, preset.far_m)
+            if camera_model == "pybullet":
+                self._proj[n] = p.computeProjectionMatrixFOV(c.vfov_deg, width / height, preset.near_m, preset.far_m)
+            else:
+                self._proj[n] = opengl_projection(k, w, h, preset.near_m, preset.far_m)
 
     def camera_pose_enu(self, src: PoseSource, camera: CameraName) -> tuple[F64, F64]:
         """(position ENU, R_enu_optical) of one camera now."""
@@ -326,7 +382,19 @@ class StereoRig:
         t_bc = self.calibration.cameras[camera].T_body_camera
         return pos + r_wb @ t_bc[:3, 3], r_wb @ t_bc[:3, :3]
 
+    def look_at_enu(self, src: PoseSource, camera: CameraName) -> tuple[F64, F64, F64]:
+        """(eye, a point one metre along the optical axis, the camera's up) of one camera now, ENU."""
+        pos, r_wb = src.body_pose()
+        t_bc = self.calibration.cameras[camera].T_body_camera
+        eye = pos + r_wb @ np.ascontiguousarray(t_bc[:3, 3])
+        axis = r_wb @ np.ascontiguousarray(t_bc[:3, 2])
+        up = r_wb @ np.ascontiguousarray(-t_bc[:3, 1])
+        return eye, eye + axis, up
+
     def view_matrix(self, src: PoseSource, camera: CameraName) -> list[float]:
+        if self.camera_model == "pybullet":
+            eye, target, up = self.look_at_enu(src, camera)
+            return list(p.computeViewMatrix(eye.tolist(), target.tolist(), up.tolist()))
         c_pos, r_wc = self.camera_pose_enu(src, camera)
         r_gl_w = _R_GL_OPTICAL @ r_wc.T
         m = np.eye(4)
@@ -334,9 +402,10 @@ class StereoRig:
         m[:3, 3] = -r_gl_w @ c_pos
         return [float(v) for v in m.T.ravel()]
 
-    def render_camera(self, src: PoseSource, camera: CameraName) -> CameraImage:
+    def render_camera(self, src: PoseSource, camera: CameraName, lighting: Lighting | None = None) -> CameraImage:
         lens = self.lens.get(camera)
         w, h = (self.width, self.height) if lens is None else lens.render_size
+        light = {"shadow": 0} if lighting is None else lighting.camera_image_args()
         try:
             _, _, rgba, depth, _ = p.getCameraImage(
                 w,
@@ -345,8 +414,8 @@ class StereoRig:
                 projectionMatrix=self._proj[camera],
                 renderer=self.renderer,
                 flags=p.ER_NO_SEGMENTATION_MASK,
-                shadow=0,
                 physicsClientId=src.client_id,
+                **light,
             )
         except p.error as err:
             raise SimulationError(f"render of camera {camera!r} failed: {err}") from err
@@ -356,9 +425,10 @@ class StereoRig:
             rgb, z = lens.apply_rgb(rgb), lens.apply_depth(z)
         return CameraImage(CAMERA_IDS[camera], src.time_ns, rgb, z)
 
-    def render(self, src: PoseSource) -> StereoFrame:
+    def render(self, src: PoseSource, lighting: Lighting | None = None) -> StereoFrame:
         """Both cameras at the current sim time."""
-        return StereoFrame(src.time_ns, self.render_camera(src, "left"), self.render_camera(src, "right"))
+        return StereoFrame(src.time_ns, self.render_camera(src, "left", lighting),
+                           self.render_camera(src, "right", lighting))
 
     def project(self, src: PoseSource, camera: CameraName, points_enu_m: ArrayLike) -> tuple[F64, F64]:
         """OpenCV pixel coordinates (N×2) and z-depth (N,) of world points in one camera."""

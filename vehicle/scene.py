@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import math
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pybullet as p
+from numpy.typing import NDArray
 
 from vehicle.errors import SimulationError
 from vehicle.textures import make_texture
@@ -116,6 +118,23 @@ def _ground_mesh(world: World) -> tuple[list[list[float]], list[int], list[list[
     return v, idx, uv, [[0.0, 0.0, 1.0]] * len(v)
 
 
+def load_texture(cid: int, rgb: NDArray[np.uint8], path: Path) -> int:
+    """Write ``rgb`` (H×W×3) as a PNG at ``path`` and load it into client ``cid``: the texture id."""
+    cv2.imwrite(str(path), rgb[:, :, ::-1])
+    return int(p.loadTexture(str(path), physicsClientId=cid))
+
+
+def add_static_body(cid: int, visual: int, position: Sequence[float] | NDArray[np.float64] = (0.0, 0.0, 0.0),
+                    orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0), texture: int = -1,
+                    rgba: Sequence[float] = (1.0, 1.0, 1.0, 1.0), collision: int = -1) -> int:
+    """A massless (static) body of a visual shape, a texture and a colour (and a collision shape
+    where given; ``texture`` -1: none) in client ``cid``: the body id."""
+    body = p.createMultiBody(0, collision, visual, basePosition=list(position), baseOrientation=list(orientation),
+                             physicsClientId=cid)
+    p.changeVisualShape(body, -1, textureUniqueId=texture, rgbaColor=list(rgba), physicsClientId=cid)
+    return int(body)
+
+
 def _make_textures(cid: int, world: World) -> dict[str, tuple[int, ...]]:
     rng = np.random.default_rng([world.seed, 7919])
     low = world.texture == "low"
@@ -125,9 +144,7 @@ def _make_textures(cid: int, world: World) -> dict[str, tuple[int, ...]]:
             ids = []
             for k in range(count):
                 img = make_texture(kind, rng, 128, low_texture=low)  # type: ignore[arg-type]
-                path = Path(tmp) / f"{kind}{k}.png"
-                cv2.imwrite(str(path), img[:, :, ::-1])
-                ids.append(p.loadTexture(str(path), physicsClientId=cid))
+                ids.append(load_texture(cid, img, Path(tmp) / f"{kind}{k}.png"))
             out[kind] = tuple(ids)
     return out
 
@@ -166,19 +183,15 @@ def build_scene(cid: int, world: World) -> Scene:
         # hidden speck as its visual shape.
         hidden = p.createVisualShape(p.GEOM_SPHERE, radius=1e-4, physicsClientId=cid)
         ground = p.createMultiBody(0, gcol, hidden, basePosition=[0.0, 0.0, 0.0], physicsClientId=cid)
-        gvis_body = p.createMultiBody(0, -1, gvis, physicsClientId=cid)
-        p.changeVisualShape(gvis_body, -1, textureUniqueId=tex["ground"][0], rgbaColor=[1, 1, 1, 1],
-                            physicsClientId=cid)
+        add_static_body(cid, gvis, texture=tex["ground"][0])
         p.changeDynamics(ground, -1, lateralFriction=0.8, restitution=0.0, physicsClientId=cid)
         ids = []
         for i, o in enumerate(world.obstacles):
             q = p.getQuaternionFromEuler([0.0, 0.0, o.yaw_rad])
-            body = p.createMultiBody(0, _collision(cid, o), _visual(cid, o), basePosition=list(o.position_at(0)),
-                                     baseOrientation=q, physicsClientId=cid)
+            col = _collision(cid, o)
             variants = tex[o.texture]
-            p.changeVisualShape(body, -1, textureUniqueId=variants[i % len(variants)], rgbaColor=[1, 1, 1, 1],
-                                physicsClientId=cid)
-            ids.append(body)
+            ids.append(add_static_body(cid, _visual(cid, o), o.position_at(0), q, variants[i % len(variants)],
+                                       collision=col))
     except p.error as err:
         raise SimulationError(f"cannot build world {world.name!r} in PyBullet: {err}") from err
     return Scene(ground, tuple(ids), {b: i for i, b in enumerate(ids)}, tex)
