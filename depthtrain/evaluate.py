@@ -37,7 +37,8 @@ from depthtrain.data import DepthSet
 from depthtrain.errors import DatasetError
 from depthtrain.generate import GenConfig, generate_all
 from depthtrain.refinement import StackRefiner
-from depthtrain.scenes import FAR_M, STYLES, RigGeometry
+from depthtrain.scenes import FAR_M, STYLES, procedural_rig
+from vehicle.rig import StereoRig
 
 MAX_DEPTH_M = FAR_M
 TEST_SPLITS = ("test_seen", "test_unseen_texture", "test_unseen_objects")
@@ -71,18 +72,21 @@ def harness_set(run_dir: Path, width: int, height: int, log: Callable[[str], Non
                               list(seeds), 8, f"{width}x{height}", log=log)
 
 
-def refiner_rig(split: str, width: int, height: int, tmp: Path) -> RigGeometry | RigCalibration:
-    if split not in (HARNESS_SPLIT, HARNESS_UNSEEN_SPLIT):
-        return rig_for_split(split, width, height)
-    from depthtrain.harness_data import harness_calibration_yaml
+def refiner_rig(split: str, width: int, height: int, tmp: Path) -> RigCalibration:
+    """The calibration of the rig ``split`` was rendered with, as the stack reads it: vehicle/
+    writes the rig's calibration file (into ``tmp``), the stack's loader reads it."""
+    if split in (HARNESS_SPLIT, HARNESS_UNSEEN_SPLIT):
+        from depthtrain.harness_data import harness_calibration_yaml
 
-    return load_calibration(harness_calibration_yaml(f"{width}x{height}", tmp / f"rig_{width}.yaml"))
+        return load_calibration(harness_calibration_yaml(f"{width}x{height}", tmp / f"rig_{width}.yaml"))
+    path = tmp / f"rig_{split}_{width}x{height}.yaml"
+    return load_calibration(rig_for_split(split, width, height).calibration.to_yaml(path))
 
 
-def rig_for_split(split: str, width: int, height: int) -> RigGeometry:
+def rig_for_split(split: str, width: int, height: int) -> StereoRig:
+    """The rig of a procedural test split (depthtrain.scenes.procedural_rig of its style's preset)."""
     style = {"test_unseen_objects": "unseen_objects"}.get(split, "forest")
-    spec = STYLES[style]
-    return RigGeometry(width=width, height=height, hfov_deg=spec.hfov_deg, yaw_deg=spec.yaw_deg)
+    return procedural_rig(STYLES[style].rig, width, height)
 
 
 def _median_baseline(gts: list[np.ndarray]) -> list[np.ndarray]:
@@ -128,7 +132,7 @@ def flying_config(path: Path | None = None, overrides: Sequence[str] = ()) -> St
 
 
 def evaluate_set(
-    data: DepthSet, estimator: CnnDepthEstimator | None, rig: RigGeometry | RigCalibration,
+    data: DepthSet, estimator: CnnDepthEstimator | None, rig: RigCalibration,
     refine: bool, cfg: StackConfig,
 ) -> dict[str, object]:
     """Per-image mean metrics over a set of pairs; estimator None -> median baseline. ``cfg``:

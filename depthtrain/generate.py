@@ -23,13 +23,14 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from depthtrain.data import DepthSet, DepthSetBuilder, concat
+from depthtrain.render import frame_images, sky_limit_m
 from depthtrain.scenes import (
     SEEN_STYLES,
+    SKY_BUFFER,
     TRAIN_ONLY_STYLES,
-    RigGeometry,
     build_scene,
     flight_poses,
-    render_rig,
+    procedural_rig,
 )
 
 OPT_IN_SPLITS = ("train_varied",)
@@ -60,13 +61,12 @@ def render_set(
     for k, ws in enumerate(world_seeds):
         style = styles[k % len(styles)]
         scene = build_scene(style, int(ws), tex_dir)
-        spec = scene.style_spec
-        rig = RigGeometry(width=width, height=height, hfov_deg=spec.hfov_deg, yaw_deg=spec.yaw_deg)
+        rig = procedural_rig(scene.style_spec.rig, width, height)
+        sky = sky_limit_m(rig, SKY_BUFFER)
         try:
             rng = np.random.default_rng([seed, int(ws), 7])
-            for pos, yaw, pitch in flight_poses(scene, poses_per_world, rng):
-                images = render_rig(scene, pos, yaw, pitch, rig)
-                out.add_capture([(cam, rgb, depth) for cam, (rgb, depth) in enumerate(images)], int(ws))
+            for pose in flight_poses(scene, poses_per_world, rng):
+                out.add_capture(frame_images(scene.render(rig, pose), sky), int(ws))
         finally:
             scene.close()
     return out.build(name)

@@ -1,10 +1,13 @@
 """(RGB, depth) pairs rendered by the harness's own vehicle/ package (worlds + StereoRig).
 
 The deployment distribution: the worlds the HIL scenarios fly in (``vehicle.worlds`` presets)
-seen through ``sim.rig`` (the ``sim`` preset: hfov 82 deg, yaw +-15 deg, baseline 0.10 m). The
-vehicle is placed kinematically (``Simulation.reset_pose``) at poses along the start->goal line
-at flight altitude with lateral wander and small pitch, skipping poses closer than 0.5 m to an
-obstacle. Sky pixels (the rig reports ``far_m``) are marked invalid (0).
+seen through ``sim.rig`` (the ``sim`` preset: hfov 82 deg, yaw +-15 deg, baseline 0.10 m) exactly
+as a flight sees them. The other generator, depthtrain.scenes, renders its own procedural
+worlds; both go through depthtrain.render (poses by ``sample_poses``, captures by
+``frame_images``). The vehicle is placed kinematically (``Simulation.reset_pose``) at poses
+along the start->goal line at flight altitude with lateral wander and small pitch
+(:func:`harness_poses`), skipping poses closer than 0.5 m to an obstacle. Sky pixels (depth at
+or beyond 0.999 ``far_m``) are marked invalid (0).
 
 Splits (world seeds are disjoint, so no test world is ever trained on):
 
@@ -30,6 +33,7 @@ import pybullet as pb
 
 from depthtrain.data import DepthSet, DepthSetBuilder
 from depthtrain.errors import DatasetError
+from depthtrain.render import Pose, frame_images, sample_poses, sky_limit_m
 
 HARNESS_WORLDS: tuple[str, ...] = ("forest_25", "boxes", "walls", "obstacles3d")
 HARNESS_TEST_SEEDS: tuple[int, ...] = tuple(range(50_000, 50_008))
@@ -82,6 +86,29 @@ def harness_train_seeds(n_worlds: int, seed0: int = HARNESS_TRAIN_SEED0) -> list
     return seeds
 
 
+def _place(sim: Any, pose: Pose) -> None:
+    sim.reset_pose(pose.position_enu_m, pb.getQuaternionFromEuler([0.0, pose.pitch_rad, pose.yaw_rad]))
+
+
+def harness_poses(sim: Any, world: Any, n: int, rng: np.random.Generator, clearance_m: float = 0.5) -> list[Pose]:
+    """Poses along the start->goal line (up to 80 % of it) at flight altitude, with lateral
+    wander, heading noise and small pitch; a pose closer than ``clearance_m`` to an obstacle is
+    refused (``sim.min_clearance_m`` with the vehicle placed there)."""
+    start = np.asarray(world.start_enu_m, dtype=float)
+    axis = np.asarray(world.goal_enu_m, dtype=float) - start
+    heading = math.atan2(axis[1], axis[0])
+
+    def propose(_poses: Sequence[Pose]) -> Pose | None:
+        pos = start + rng.uniform(0.0, 0.8) * axis
+        pos[:2] += rng.normal(0, 2.0) * np.array([-math.sin(heading), math.cos(heading)])
+        pos[2] = world.spec.flight_altitude_m + rng.normal(0, 0.3)
+        pose = Pose(pos, heading + rng.normal(0, 0.4), rng.normal(0.06, 0.04))
+        _place(sim, pose)
+        return None if sim.min_clearance_m() < clearance_m else pose
+
+    return sample_poses(n, 40 * n, propose)
+
+
 def render_harness_set(
     worlds: Sequence[str], seeds: Sequence[int], poses_per_world: int, resolution: str,
     seed: int = 0, rig_preset: str = "sim",
@@ -94,27 +121,10 @@ def render_harness_set(
         world: Any = harness_world(worlds[k % len(worlds)], int(ws))
         rng = np.random.default_rng([seed, int(ws), 11])
         with Simulation(cfg, world, seed=int(ws)) as sim:
-            far = sim.rig.preset.far_m
-            start = np.asarray(world.start_enu_m, dtype=float)
-            goal = np.asarray(world.goal_enu_m, dtype=float)
-            axis = goal - start
-            heading = math.atan2(axis[1], axis[0])
-            got, tries = 0, 0
-            while got < poses_per_world and tries < 40 * poses_per_world:
-                tries += 1
-                f = rng.uniform(0.0, 0.8)
-                pos = start + f * axis
-                pos[:2] += rng.normal(0, 2.0) * np.array([-math.sin(heading), math.cos(heading)])
-                pos[2] = world.spec.flight_altitude_m + rng.normal(0, 0.3)
-                yaw = heading + rng.normal(0, 0.4)
-                pitch = rng.normal(0.06, 0.04)
-                sim.reset_pose(pos, pb.getQuaternionFromEuler([0.0, pitch, yaw]))
-                if sim.min_clearance_m() < 0.5:
-                    continue
-                frame = sim.rig.render(sim)
-                out.add_capture([(cam.camera_id, cam.rgb, np.where(cam.depth >= far * 0.999, 0.0, cam.depth)
-                                  .astype(np.float32)) for cam in (frame.left, frame.right)], int(ws))
-                got += 1
+            sky = sky_limit_m(sim.rig)
+            for pose in harness_poses(sim, world, poses_per_world, rng):
+                _place(sim, pose)
+                out.add_capture(frame_images(sim.rig.render(sim), sky), int(ws))
     return out.build("harness")
 
 

@@ -1,9 +1,8 @@
 """The stack's depth refinement (avoidance.pipeline) applied to stored test pairs.
 
 Evaluation "with refinement" runs exactly what flies: ``AvoidancePipeline.perceive`` with the
-rig's calibration (``RigCalibration.symmetric`` of the geometry the pair was rendered with, or the vehicle's own
-calibration file for the harness worlds),
-StereoSGBM on the overlap strip, SLICO superpixels, reliable points, the 50 % rule and the OLS
+calibration of the rig the pair was rendered with (vehicle/'s calibration file of that rig, read
+by the stack's loader: depthtrain.evaluate.refiner_rig), StereoSGBM on the overlap strip, SLICO superpixels, reliable points, the 50 % rule and the OLS
 fit of eq. 3. The mono depth is the network's (computed once, handed in through a
 pass-through estimator). Each pair gets a fresh (s, t) state (Table II is per image, not a
 flight): the first accepted update initialises the filter, so the result is that pair's own
@@ -21,7 +20,6 @@ from avoidance.calibration import RigCalibration
 from avoidance.config import StackConfig
 from avoidance.pipeline import AvoidancePipeline
 from avoidance.refine import ScaleOffsetFilter, ols_fit
-from depthtrain.scenes import RigGeometry
 
 F32 = NDArray[np.float32]
 
@@ -41,15 +39,10 @@ class _Given:
 
 
 class StackRefiner:
-    """Refine a pair's mono depth with the stack's own refinement (one rig geometry)."""
+    """Refine a pair's mono depth with the stack's own refinement (one rig calibration)."""
 
-    def __init__(self, rig: RigGeometry | RigCalibration, cfg: StackConfig) -> None:
+    def __init__(self, calib: RigCalibration, cfg: StackConfig) -> None:
         self.cfg = cfg
-        if isinstance(rig, RigCalibration):
-            calib = rig
-        else:
-            calib = RigCalibration.symmetric(rig.width, rig.height, rig.hfov_deg, rig.yaw_deg,
-                                             rig.baseline_m, name="depthtrain")
         self._given = _Given()
         self.pipeline = AvoidancePipeline(calib, self.cfg, self._given)
         self.n_updated = 0

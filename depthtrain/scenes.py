@@ -1,21 +1,27 @@
-"""Procedural PyBullet scenes rendered through a wide stereo rig: (RGB, z-depth) pairs.
+"""The procedural styles of the depth data: their own PyBullet worlds, seen through vehicle/'s rig.
 
-The procedural half of the depth data; depthtrain.harness_data is the other half, rendered by
-vehicle/ itself (its worlds and StereoRig: what the stack flies in). These styles are what
-vehicle/ cannot render: their own palettes, textures (bricks, stripes, checker, sand, ...),
-lighting and shadows, spheres and lying capsules, the 110 deg rig. The shipped weights were
-trained on them (fixtures/depthnet/MODEL_CARD.md, stage A) and docs/depth.md's seen / unseen
-columns are measured on them, so the output must stay as it is: a change here changes data
-that ci/train_depth and ci/eval_depth reproduce. The camera model follows the rig conventions
-of docs/interfaces.md (two cameras at the body origin +- half a baseline, yawed outward,
-z-depth in metres, PyBullet's TinyRenderer) but is its own (``RigGeometry``: no mount offset,
-PyBullet's FOV projection, near 0.1 m / far 40 m).
+One of the two worlds depthtrain renders (depthtrain.harness_data is the other: vehicle/'s own
+worlds, the ones the stack flies in); both render through depthtrain.render: vehicle/'s
+``StereoRig`` at poses drawn by ``sample_poses``, sky marked invalid. What is procedural here is
+data: each style's palettes, textures (bricks, stripes, checker, sand, ...), lighting and
+shadows, obstacle families (spheres and lying capsules among them) and rig preset. The bodies
+are PyBullet primitives (vehicle.scene's ``add_static_body``, textures through its
+``load_texture``).
+
+The rig is a preset of fixtures/vehicle/rigs (``sim`` or ``flight``) mounted as these sets were
+made (:func:`procedural_rig`): both cameras at the body origin +- half a baseline (no mount
+offset), near 0.1 m / far 40 m, PyBullet's own camera helpers (``camera_model="pybullet"``:
+look-at view, FOV projection) and a style's light; a pixel whose depth-buffer value is at least
+``SKY_BUFFER`` is sky. The shipped weights were trained on these sets
+(fixtures/depthnet/MODEL_CARD.md, stage A) and docs/depth.md's seen / unseen columns are
+measured on them, so a change of any of this changes data that ci/train_depth and
+ci/eval_depth reproduce.
 
 World styles (our analogue of KITTI = seen, vKITTI2 / DDAD / ApolloScape = unseen):
 
 * seen:   ``forest`` (bark-textured cylinders, grass ground, high sun), ``urban`` (textured boxes,
-  asphalt ground), both through the ``sim`` rig preset of fixtures/vehicle/rigs (hfov 82 deg,
-  yaw +-15 deg, baseline 0.10 m).
+  asphalt ground), both through the ``sim`` rig preset (hfov 82 deg, yaw +-15 deg, baseline
+  0.10 m).
 * unseen: ``unseen_texture`` (the forest/urban obstacle families with new palettes and
   textures - stripes and checkers -, low warm light), ``unseen_objects`` (new obstacle families:
   spheres, thin walls, capsules on a sandy ground; dim light; through the ``flight`` rig preset:
@@ -36,7 +42,7 @@ from __future__ import annotations
 
 import math
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -47,6 +53,18 @@ import pybullet as pb
 from numpy.typing import NDArray
 
 from depthtrain.errors import TrainConfigError
+from depthtrain.render import Pose, sample_poses
+from vehicle.config import validate_model
+from vehicle.rig import (
+    Lighting,
+    RigPreset,
+    StaticPose,
+    StereoFrame,
+    StereoRig,
+    load_rig_preset,
+    rotation_yaw_pitch,
+)
+from vehicle.scene import add_static_body, load_texture
 
 Style = Literal["forest", "urban", "unseen_texture", "unseen_objects", "varied"]
 SEEN_STYLES: tuple[Style, ...] = ("forest", "urban")
@@ -59,37 +77,31 @@ _VARIED_TEXTURES = ("marble", "spots", "moss", "rings", "bark", "bricks")
 _VARIED_GROUNDS = ("gravel", "dirt", "tiles", "grass", "asphalt")
 NEAR_M = 0.1
 FAR_M = 40.0
+#: a pixel whose depth-buffer value is at least this sees nothing (sky): depth 0
+SKY_BUFFER = 0.99999
 
 
-@dataclass(frozen=True)
-class RigGeometry:
-    """Wide stereo rig: two pinhole cameras yawed outward (left toward +y, FLU body frame)."""
-
-    width: int = 160
-    height: int = 120
-    hfov_deg: float = 82.0
-    yaw_deg: float = 15.0
-    baseline_m: float = 0.10
-
-    @property
-    def vfov_deg(self) -> float:
-        half = math.atan(math.tan(math.radians(self.hfov_deg) / 2) * self.height / self.width)
-        return math.degrees(2 * half)
+def procedural_rig(preset: str, width: int, height: int) -> StereoRig:
+    """The rig preset ``preset`` of fixtures/vehicle/rigs as the procedural sets see through it:
+    both cameras at the body origin, near ``NEAR_M`` / far ``FAR_M``, PyBullet's camera model."""
+    pr = load_rig_preset(preset)
+    pr = validate_model(RigPreset, {**pr.model_dump(), "name": f"{pr.name}_procedural",
+                                    "mount_position_flu_m": (0.0, 0.0, 0.0), "near_m": NEAR_M, "far_m": FAR_M},
+                        f"procedural rig {preset!r}", TrainConfigError)
+    return StereoRig(pr, width, height, camera_model="pybullet")
 
 
 @dataclass(frozen=True)
 class StyleSpec:
+    """A world style: obstacle families, colours, textures, light and the rig preset it is seen through."""
+
     obstacles: tuple[str, ...]
     palette: tuple[tuple[float, float, float], ...]
     texture: str
     ground_color: tuple[float, float, float]
     ground_texture: str
-    light_dir: tuple[float, float, float]
-    light_color: tuple[float, float, float]
-    ambient: float
-    diffuse: float
-    hfov_deg: float = 82.0
-    yaw_deg: float = 15.0
+    light: Lighting
+    rig: str = "sim"  # a preset of fixtures/vehicle/rigs (procedural_rig)
     density: tuple[int, int] = (25, 45)
     radius_m: tuple[float, float] = (0.15, 0.6)
     height_m: tuple[float, float] = (3.0, 9.0)
@@ -97,19 +109,19 @@ class StyleSpec:
 
 STYLES: dict[str, StyleSpec] = {
     "forest": StyleSpec(("cylinder",), ((0.45, 0.30, 0.18), (0.35, 0.25, 0.15), (0.25, 0.40, 0.20)),
-                        "bark", (0.30, 0.50, 0.22), "grass", (0.3, 0.4, 1.0), (1.0, 1.0, 0.95),
-                        0.6, 0.5),
+                        "bark", (0.30, 0.50, 0.22), "grass",
+                        Lighting((0.3, 0.4, 1.0), (1.0, 1.0, 0.95), 0.6, 0.5)),
     "urban": StyleSpec(("box",), ((0.6, 0.6, 0.62), (0.7, 0.55, 0.45), (0.45, 0.48, 0.55)),
-                       "bricks", (0.32, 0.32, 0.34), "asphalt", (-0.4, 0.3, 1.0), (1.0, 1.0, 1.0),
-                       0.6, 0.5),
+                       "bricks", (0.32, 0.32, 0.34), "asphalt",
+                       Lighting((-0.4, 0.3, 1.0), (1.0, 1.0, 1.0), 0.6, 0.5)),
     "unseen_texture": StyleSpec(("cylinder", "box"), ((0.2, 0.35, 0.7), (0.75, 0.2, 0.25),
                                                       (0.85, 0.75, 0.2)),
-                                "stripes", (0.55, 0.45, 0.35), "checker", (1.0, -0.2, 0.35),
-                                (1.0, 0.8, 0.6), 0.45, 0.6),
+                                "stripes", (0.55, 0.45, 0.35), "checker",
+                                Lighting((1.0, -0.2, 0.35), (1.0, 0.8, 0.6), 0.45, 0.6)),
     "unseen_objects": StyleSpec(("sphere", "wall", "capsule"), ((0.55, 0.5, 0.4), (0.3, 0.5, 0.5),
                                                                 (0.6, 0.35, 0.5)),
-                                "noise", (0.7, 0.62, 0.45), "sand", (0.2, -0.8, 0.6),
-                                (0.9, 0.9, 1.0), 0.4, 0.5, hfov_deg=110.0, yaw_deg=25.0,
+                                "noise", (0.7, 0.62, 0.45), "sand",
+                                Lighting((0.2, -0.8, 0.6), (0.9, 0.9, 1.0), 0.4, 0.5), rig="flight",
                                 density=(20, 35)),
 }
 
@@ -125,7 +137,7 @@ def _hsv_rgb(h: float, s: float, v: float) -> tuple[float, float, float]:
 
 
 def varied_spec(rng: np.random.Generator) -> StyleSpec:
-    """One ``varied`` world's style: palette, textures, ground, light, radii, rig FOV."""
+    """One ``varied`` world's style: palette, textures, ground, light, radii (the sim rig)."""
     hue = rng.uniform(0, 1)
     palette = tuple(_hsv_rgb((hue + rng.uniform(-0.15, 0.15)) % 1.0, rng.uniform(0.1, 0.8),
                              rng.uniform(0.25, 0.9)) for _ in range(3))
@@ -139,9 +151,9 @@ def varied_spec(rng: np.random.Generator) -> StyleSpec:
     return StyleSpec(
         ("cylinder", "box") if rng.random() < 0.4 else ("cylinder",), palette,
         _VARIED_TEXTURES[int(rng.integers(len(_VARIED_TEXTURES)))], ground,
-        _VARIED_GROUNDS[int(rng.integers(len(_VARIED_GROUNDS)))], light_dir, light_col,
-        float(rng.uniform(0.3, 0.8)), float(rng.uniform(0.3, 0.7)),
-        hfov_deg=82.0, yaw_deg=15.0,
+        _VARIED_GROUNDS[int(rng.integers(len(_VARIED_GROUNDS)))],
+        Lighting(light_dir, light_col, float(rng.uniform(0.3, 0.8)), float(rng.uniform(0.3, 0.7))),
+        rig="sim",
         density=(lo, lo + int(rng.integers(5, 30))), radius_m=(r0, r0 + rng.uniform(0.05, 0.6)),
         height_m=(float(rng.uniform(1.5, 4.0)), float(rng.uniform(5.0, 10.0))))
 
@@ -213,6 +225,11 @@ class Scene:
     def style_spec(self) -> StyleSpec:
         return self.spec if self.spec is not None else STYLES[self.style]
 
+    def render(self, rig: StereoRig, pose: Pose) -> StereoFrame:
+        """Both cameras of ``rig`` with the body at ``pose``, in the style's light."""
+        src = StaticPose(self.client, pose.position_enu_m, rotation_yaw_pitch(pose.yaw_rad, pose.pitch_rad))
+        return rig.render(src, self.style_spec.light)
+
     def close(self) -> None:
         if self.client >= 0:
             pb.disconnect(physicsClientId=self.client)
@@ -231,16 +248,12 @@ def build_scene(style: str, seed: int, tex_dir: Path | None = None) -> Scene:
     tdir.mkdir(parents=True, exist_ok=True)
 
     def load_tex(kind: str, color: tuple[float, float, float], tag: str) -> int:
-        path = tdir / f"{style}_{seed}_{tag}.png"
-        cv2.imwrite(str(path), cv2.cvtColor(_texture(kind, rng, color), cv2.COLOR_RGB2BGR))
-        return int(pb.loadTexture(str(path), physicsClientId=cid))
+        return load_texture(cid, _texture(kind, rng, color), tdir / f"{style}_{seed}_{tag}.png")
 
     ground = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[80, 40, 0.05],
                                   rgbaColor=[1, 1, 1, 1], physicsClientId=cid)
-    gid = pb.createMultiBody(0, -1, ground, basePosition=[30, 0, -0.05], physicsClientId=cid)
     gcol = tuple(float(c) * rng.uniform(0.85, 1.15) for c in spec.ground_color)
-    pb.changeVisualShape(gid, -1, textureUniqueId=load_tex(spec.ground_texture, gcol, "g"),  # type: ignore[arg-type]
-                         physicsClientId=cid)
+    add_static_body(cid, ground, (30, 0, -0.05), texture=load_tex(spec.ground_texture, gcol, "g"))  # type: ignore[arg-type]
     texs = [load_tex(spec.texture, spec.palette[i % len(spec.palette)], f"o{i}") for i in range(4)]
     n = int(rng.integers(spec.density[0], spec.density[1] + 1))
     for _ in range(n):
@@ -273,67 +286,19 @@ def build_scene(style: str, seed: int, tex_dir: Path | None = None) -> Scene:
                 pos, foot = [x, y, r + float(rng.uniform(0, 2))], h / 2 + r
             else:
                 pos, foot = [x, y, h / 2 + r], r
-        bid = pb.createMultiBody(0, -1, vs, basePosition=pos, baseOrientation=quat,
-                                 physicsClientId=cid)
         col = spec.palette[int(rng.integers(len(spec.palette)))]
         tint = [float(np.clip(c * rng.uniform(0.8, 1.2), 0, 1)) for c in col]
-        pb.changeVisualShape(bid, -1, textureUniqueId=texs[int(rng.integers(len(texs)))],
-                             rgbaColor=[*tint, 1.0], physicsClientId=cid)
+        add_static_body(cid, vs, pos, quat, texs[int(rng.integers(len(texs)))], (*tint, 1.0))
         scene.footprint.append((x, y, foot))
     return scene
 
 
-def _rot_z(a: float) -> NDArray[np.float64]:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
-
-
-def render_rig(
-    scene: Scene,
-    position_enu_m: NDArray[np.float64],
-    yaw_rad: float,
-    pitch_rad: float,
-    rig: RigGeometry,
-) -> list[tuple[NDArray[np.uint8], NDArray[np.float32]]]:
-    """[(rgb, z-depth)] of the left (id 0) and right (id 1) cameras; depth 0 beyond FAR_M."""
-    spec = scene.style_spec
-    out: list[tuple[NDArray[np.uint8], NDArray[np.float32]]] = []
-    proj = pb.computeProjectionMatrixFOV(rig.vfov_deg, rig.width / rig.height, NEAR_M, FAR_M)
-    # the rig is rigid: body attitude = yaw then pitch (positive pitch = nose down, about
-    # body y), cameras yawed +-yaw_deg inside the body frame
-    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
-    body = _rot_z(yaw_rad) @ np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
-    up = body @ np.array([0.0, 0.0, 1.0])
-    for side in (1.0, -1.0):  # left camera yawed toward +y, right toward -y
-        cam_yaw = side * math.radians(rig.yaw_deg)
-        fwd_b = np.array([math.cos(cam_yaw), math.sin(cam_yaw), 0.0])
-        eye = position_enu_m + body @ np.array([0.0, side * rig.baseline_m / 2, 0.0])
-        fwd = body @ fwd_b
-        view = pb.computeViewMatrix(eye.tolist(), (eye + fwd).tolist(), up.tolist())
-        _, _, rgba, zbuf, _ = pb.getCameraImage(
-            rig.width, rig.height, view, proj, renderer=pb.ER_TINY_RENDERER,
-            lightDirection=list(spec.light_dir), lightColor=list(spec.light_color),
-            lightAmbientCoeff=spec.ambient, lightDiffuseCoeff=spec.diffuse, shadow=1,
-            physicsClientId=scene.client)
-        rgb = np.asarray(rgba, dtype=np.uint8).reshape(rig.height, rig.width, 4)[..., :3]
-        zb = np.asarray(zbuf, dtype=np.float64).reshape(rig.height, rig.width)
-        z = FAR_M * NEAR_M / (FAR_M - (FAR_M - NEAR_M) * zb)
-        depth = np.where(zb < 0.99999, z, 0.0).astype(np.float32)
-        depth[depth >= FAR_M * 0.999] = 0.0
-        out.append((np.ascontiguousarray(rgb), depth))
-    return out
-
-
-def flight_poses(
-    scene: Scene, n: int, rng: np.random.Generator, clearance_m: float = 0.6
-) -> list[tuple[NDArray[np.float64], float, float]]:
+def flight_poses(scene: Scene, n: int, rng: np.random.Generator, clearance_m: float = 0.6) -> list[Pose]:
     """Poses along plausible flight paths: a few straight-ish legs through the field at 1-4 m
     altitude, heading wandering slowly, small pitch (forward flight), kept clear of obstacles."""
-    poses: list[tuple[NDArray[np.float64], float, float]] = []
     foot = np.array(scene.footprint) if scene.footprint else np.zeros((0, 3))
-    tries = 0
-    while len(poses) < n and tries < 50 * n:
-        tries += 1
+
+    def propose(poses: Sequence[Pose]) -> Pose | None:
         if not poses or rng.random() < 0.15:  # start a new leg
             pos = np.array([rng.uniform(-2, 20), rng.uniform(-8, 8), rng.uniform(1.0, 4.0)])
             yaw = float(rng.normal(0, 0.5))
@@ -346,7 +311,7 @@ def flight_poses(
             pos[2] = float(np.clip(pos[2], 0.8, 4.5))
         if len(foot) and np.min(np.hypot(foot[:, 0] - pos[0], foot[:, 1] - pos[1]) - foot[:, 2]) \
                 < clearance_m:
-            continue
-        pitch = float(rng.normal(0.08, 0.05))
-        poses.append((pos, yaw, pitch))
-    return poses
+            return None
+        return Pose(pos, yaw, float(rng.normal(0.08, 0.05)))
+
+    return sample_poses(n, 50 * n, propose)

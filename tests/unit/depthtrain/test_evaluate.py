@@ -12,7 +12,6 @@ from avoidance.config import StackConfig, load_config
 from avoidance.errors import ConfigError
 from depthtrain.evaluate import flying_config, refiner_rig
 from depthtrain.refinement import StackRefiner
-from depthtrain.scenes import RigGeometry
 from hil.runner.stack_link import stack_argv
 
 
@@ -24,13 +23,13 @@ def _flown(config: str | None = None) -> StackConfig:
     return apply_overrides(load_config(args.config), args)
 
 
-def test_the_evaluation_refines_with_the_config_that_flies() -> None:
+def test_the_evaluation_refines_with_the_config_that_flies(tmp_path: Path) -> None:
     flown, ev = _flown(), flying_config()
     # everything the refinement reads; only the mission's altitude comes from the command line
     for section in ("mono", "stereo", "superpixels", "refine", "corridor"):
         assert getattr(ev, section) == getattr(flown, section), section
     assert ev.model_copy(update={"avoid": flown.avoid}) == flown
-    refiner = StackRefiner(RigGeometry(), ev)
+    refiner = StackRefiner(refiner_rig("test_seen", 160, 120, tmp_path), ev)
     assert refiner.pipeline.cfg.refine == flown.refine
     assert refiner.pipeline.filter.cfg == flown.refine
     # the defect this guards against: the code's defaults are not what flies
@@ -51,6 +50,21 @@ def test_harness_sets_are_refined_with_the_vehicle_calibration(tmp_path: Path) -
         flown = RigConfig(preset="sim", resolution=res).build_calibration()  # type: ignore[arg-type]
         flown.to_yaml(tmp_path / f"flown_{w}.yaml")
         assert rig == load_calibration(tmp_path / f"flown_{w}.yaml")
+
+
+def test_procedural_sets_are_refined_with_their_rig_calibration(tmp_path: Path) -> None:
+    from avoidance.calibration import RigCalibration
+    from depthtrain.evaluate import rig_for_split
+
+    # the procedural rigs (vehicle/'s sim and flight presets at the body origin) calibrate as the
+    # symmetric rig Table II's procedural columns were refined with before they were vehicle/'s
+    for split, hfov, yaw in (("test_seen", 82.0, 15.0), ("test_unseen_texture", 82.0, 15.0),
+                             ("test_unseen_objects", 110.0, 25.0)):
+        for w, h in ((160, 120), (320, 240)):
+            got = refiner_rig(split, w, h, tmp_path)
+            want = RigCalibration.symmetric(w, h, hfov, yaw, 0.10, name=got.rig_name)
+            assert got == want, (split, w)
+            assert got.rig_name == rig_for_split(split, w, h).preset.name
 
 
 def test_overrides_measure_a_proposed_change_and_are_validated() -> None:

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from avoidance.depthnet.metrics import depth_metrics
-from depthtrain.evaluate import evaluate_set, flying_config, rig_for_split
+from depthtrain.evaluate import evaluate_set, flying_config, refiner_rig
 from depthtrain.generate import render_set
 from depthtrain.refinement import StackRefiner
-from depthtrain.scenes import RigGeometry
 
 # the refine keys flown until the scale fit (815b7c7): eq. (3) on reliable superpixels
 AFFINE = ["refine.model=affine", "refine.points=superpixels", "refine.min_points=8", "refine.outlier_rel=0.5",
@@ -17,11 +18,11 @@ SCALE = ["refine.model=scale", "refine.points=pixels", "refine.min_points=60", "
          "refine.outlier_rel=0.4"]
 
 
-def test_refinement_recovers_scale_and_offset() -> None:
+def test_refinement_recovers_scale_and_offset(tmp_path: Path) -> None:
     # the affine fit (texture mask, 5 m cut, R^2 test) skips most procedural forest pairs
     # (docs/depth.md); this world's two pairs both update
     data = render_set(["forest"], [20_004], 2, 320, 240, seed=0, name="t")
-    ref = StackRefiner(RigGeometry(width=320, height=240), flying_config(None, AFFINE))
+    ref = StackRefiner(refiner_rig("test_seen", 320, 240, tmp_path), flying_config(None, AFFINE))
     gains = []
     for i in (0, 2):
         gt = (data.depth[i], data.depth[i + 1])
@@ -35,20 +36,21 @@ def test_refinement_recovers_scale_and_offset() -> None:
     assert min(gains) < 0.5  # distorted AbsRel ~0.2, refined a few percent
 
 
-def test_median_baseline_row_is_evaluated() -> None:
+def test_median_baseline_row_is_evaluated(tmp_path: Path) -> None:
     data = render_set(["forest"], [7], 2, 64, 48, seed=0, name="t")
-    r = evaluate_set(data, None, rig_for_split("test_seen", 64, 48), refine=True, cfg=flying_config())
+    r = evaluate_set(data, None, refiner_rig("test_seen", 64, 48, tmp_path), refine=True, cfg=flying_config())
     mono = r["mono"]
     assert isinstance(mono, dict) and 0.0 < mono["delta1"] < 1.0
     assert "refined" not in r and r["images"] == 4
 
 
-def test_the_scale_refinement_recovers_a_scale_where_the_affine_fit_skips() -> None:
+def test_the_scale_refinement_recovers_a_scale_where_the_affine_fit_skips(tmp_path: Path) -> None:
     # forest 20_001: the affine fit skips both pairs (too few reliable superpixels), the scale fit
     # (what flies since 815b7c7) updates on the first
     data = render_set(["forest"], [20_001], 2, 160, 120, seed=0, name="t")
-    affine = StackRefiner(RigGeometry(), flying_config(None, AFFINE))
-    scale = StackRefiner(RigGeometry(), flying_config(None, SCALE))
+    calib = refiner_rig("test_seen", 160, 120, tmp_path)
+    affine = StackRefiner(calib, flying_config(None, AFFINE))
+    scale = StackRefiner(calib, flying_config(None, SCALE))
     for i in (0, 2):
         gt = (data.depth[i], data.depth[i + 1])
         ml, mr = (np.where(g > 0, g / 1.6, 0.0).astype(np.float32) for g in gt)

@@ -1,4 +1,4 @@
-"""Scene rendering: deterministic per seed, plausible depth, rig geometry."""
+"""Procedural scenes: deterministic per seed, plausible depth, vehicle/'s rig presets."""
 
 from __future__ import annotations
 
@@ -7,7 +7,8 @@ import pytest
 
 from depthtrain.errors import TrainConfigError
 from depthtrain.generate import render_set
-from depthtrain.scenes import FAR_M, RigGeometry, build_scene, flight_poses, render_rig
+from depthtrain.render import Pose, frame_images, sky_limit_m
+from depthtrain.scenes import FAR_M, NEAR_M, SKY_BUFFER, build_scene, flight_poses, procedural_rig
 
 
 def test_deterministic_per_seed_and_style() -> None:
@@ -22,15 +23,16 @@ def test_deterministic_per_seed_and_style() -> None:
 def test_depth_is_metric_z_and_masked_beyond_far() -> None:
     scene = build_scene("urban", 5)
     try:
-        rig = RigGeometry(width=64, height=48)
+        rig = procedural_rig("sim", 64, 48)
         # level camera 2 m above flat ground looking along +x: the bottom image row sees the
         # ground at z-depth = h / tan(angle below the axis)
-        (rgb, depth), _ = render_rig(scene, np.array([-20.0, 0.0, 2.0]), np.pi, 0.0, rig)
-        assert rgb.dtype == np.uint8 and rgb.shape == (48, 64, 3)
+        frame = scene.render(rig, Pose(np.array([-20.0, 0.0, 2.0]), np.pi, 0.0))
+        (cam, rgb, depth), _ = frame_images(frame, sky_limit_m(rig, SKY_BUFFER))
+        assert cam == 0 and rgb.dtype == np.uint8 and rgb.shape == (48, 64, 3)
         assert depth.dtype == np.float32 and depth.shape == (48, 64)
         valid = depth[depth > 0]
         assert valid.size > 0 and float(valid.max()) < FAR_M
-        fy = (48 / 2) / np.tan(np.radians(rig.vfov_deg) / 2)
+        fy = rig.calibration.cameras["left"].camera_matrix[1, 1]
         expected = 2.0 * fy / (47.5 - 24.0)
         assert np.median(depth[-1]) == pytest.approx(expected, rel=0.05)
     finally:
@@ -64,10 +66,10 @@ def test_varied_worlds_differ_and_stay_clear_of_the_unseen_sets() -> None:
         assert sp.texture not in {u.texture for u in unseen} | {"noise"}
         assert sp.ground_texture not in {u.ground_texture for u in unseen}
         assert set(sp.obstacles) <= {"cylinder", "box"}
-        assert (sp.hfov_deg, sp.yaw_deg) == (STYLES["forest"].hfov_deg, STYLES["forest"].yaw_deg)
+        assert sp.rig == STYLES["forest"].rig == "sim"
         assert 0.0 < sp.radius_m[0] < sp.radius_m[1] <= 1.0
     assert len({sp.texture for sp in specs}) >= 4 and len({sp.ground_texture for sp in specs}) >= 4
-    assert len({sp.light_dir for sp in specs}) == len(specs)
+    assert len({sp.light.direction_enu for sp in specs}) == len(specs)
     a = render_set(["varied"], [8], 1, 64, 48, seed=1, name="a")
     b = render_set(["varied"], [8], 1, 64, 48, seed=1, name="b")
     c = render_set(["varied"], [9], 1, 64, 48, seed=1, name="c")
@@ -80,3 +82,18 @@ def test_a_new_style_does_not_move_the_existing_worlds() -> None:
     # the test sets and the shipped weights' data were drawn with these streams (sorted names)
     assert {k: v for k, v in _STYLE_STREAM.items() if k != "varied"} == {
         "forest": 0, "unseen_objects": 1, "unseen_texture": 2, "urban": 3}
+
+
+def test_the_styles_see_through_vehicle_rig_presets_at_the_body_origin() -> None:
+    from depthtrain.scenes import STYLES
+
+    assert {name: spec.rig for name, spec in STYLES.items()} == {
+        "forest": "sim", "urban": "sim", "unseen_texture": "sim", "unseen_objects": "flight", "varied": "sim"}
+    for preset, hfov, yaw in (("sim", 82.0, 15.0), ("flight", 110.0, 25.0)):
+        rig = procedural_rig(preset, 160, 120)
+        assert (rig.preset.hfov_deg, rig.preset.yaw_deg, rig.preset.baseline_m) == (hfov, yaw, 0.10)
+        assert (rig.preset.near_m, rig.preset.far_m, rig.camera_model) == (NEAR_M, FAR_M, "pybullet")
+        for name, side in (("left", 1.0), ("right", -1.0)):
+            assert rig.calibration.cameras[name].T_body_camera[:3, 3].tolist() == [0.0, side * 0.05, 0.0]
+    with pytest.raises(Exception, match="moon"):
+        procedural_rig("moon", 160, 120)
