@@ -117,6 +117,11 @@ class RefineConfig(_Strict):
     offset_bounds_m: tuple[float, float] = (-100.0, 100.0)
     initial_scale: float = 1.0
     initial_offset_m: float = 0.0
+    start_from_initial: bool = Field(
+        default=False,
+        description="true: the filter starts at (initial_scale, initial_offset_m) and the first accepted fit "
+        "moves it by one frame's share; false: the first accepted fit replaces it (the paper)",
+    )
     points: Literal["superpixels", "pixels"] = Field(
         default="superpixels",
         description="superpixels: one point per reliable superpixel (the paper); pixels: every stereo pixel",

@@ -110,7 +110,7 @@ class ScaleOffsetFilter:
         self.cfg = cfg
         self.scale = float(cfg.initial_scale)
         self.offset_m = float(cfg.initial_offset_m)
-        self.initialised = False
+        self.initialised = bool(cfg.start_from_initial)
         self._last_ns: int | None = None
 
     def _weights(self, depth_m: F64) -> F64:
@@ -201,11 +201,11 @@ class ScaleOffsetFilter:
         (smin, smax), (tmin, tmax) = self.cfg.scale_bounds, self.cfg.offset_bounds_m
         if not (smin <= s <= smax and tmin <= t <= tmax):
             return self._skip(n, n_in, f"fit s={s:.3g}, t={t:.3g} outside bounds")
-        if not self.initialised or prev_ns is None:
+        if not self.initialised or (prev_ns is None and not self.cfg.start_from_initial):
             self.scale, self.offset_m = s, t
             self.initialised = True
         else:
-            dt = max(0.0, (time_ns - prev_ns) * 1e-9)
+            dt = 0.0 if prev_ns is None else max(0.0, (time_ns - prev_ns) * 1e-9)
             tau = self.cfg.time_constant_s
             a = 1.0 if tau <= 0.0 else 1.0 - math.exp(-dt / tau)
             self.scale += a * (s - self.scale)
@@ -226,7 +226,11 @@ class ScaleOffsetFilter:
         def select(k: float) -> NDArray[np.bool_]:  # near on the mono side, and inside the 50 % gate
             return (k * x + t <= self.cfg.max_depth_m) & (np.abs(k * x + t - y) <= self.cfg.outlier_rel * y)
 
-        k = float(np.exp(np.median(lr)))
+        # the frame's seed is clipped into scale_bounds first: the far cut is then made with a
+        # physical scale, so mono-far pixels (sky, a bare wall) that stereo mismatches at its
+        # largest disparity cannot nominate themselves with a scale of 0.01
+        smin, smax = self.cfg.scale_bounds
+        k = min(max(float(np.exp(np.median(lr))), smin), smax)
         inl = select(k)
         if self.initialised:
             g_prior = select(self.scale)

@@ -7,6 +7,10 @@ fit of eq. 3. The mono depth is the network's (computed once, handed in through 
 pass-through estimator). Each pair gets a fresh (s, t) state (Table II is per image, not a
 flight): the first accepted update initialises the filter, so the result is that pair's own
 fit; when the update is skipped (too few reliable points) the mono depth is used unchanged.
+``refine.start_from_initial`` is switched off here: in flight it makes the filter start at the
+initial scale and move toward each frame's fit with the time constant, so one frame alone
+would never move it; the frame's fit (bounds and gates included) is what a table of single
+frames can measure.
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ class StackRefiner:
 
     def __init__(self, calib: RigCalibration, cfg: StackConfig) -> None:
         self.cfg = cfg
+        self._refine = cfg.refine.model_copy(update={"start_from_initial": False})
         self._given = _Given()
         self.pipeline = AvoidancePipeline(calib, self.cfg, self._given)
         self.n_updated = 0
@@ -52,7 +57,7 @@ class StackRefiner:
         self, rgb: tuple[NDArray[np.uint8], NDArray[np.uint8]], mono: tuple[F32, F32]
     ) -> tuple[F32, F32]:
         self._given.mono = {0: mono[0], 1: mono[1]}
-        self.pipeline.filter = ScaleOffsetFilter(self.cfg.refine)
+        self.pipeline.filter = ScaleOffsetFilter(self._refine)
         per = self.pipeline.perceive({0: rgb[0], 1: rgb[1]}, None, 0)
         if per.update is not None and per.update.updated:
             self.n_updated += 1

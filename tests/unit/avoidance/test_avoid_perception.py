@@ -79,8 +79,9 @@ def test_refinement_recovers_oracle_scale_and_offset() -> None:
     """The affine fit (eq. 3 on reliable superpixels, the paper's refinement and the flying
     config's) recovers the oracle's scale and offset."""
     flying = load_config()
+    # one frame's fit: start_from_initial (flying) would move s by the filter, from s = 1
     refine = flying.refine.model_copy(update={"model": "affine", "points": "superpixels", "min_points": 8,
-                                              "outlier_rel": 0.5, "max_depth_m": 5.0})
+                                              "outlier_rel": 0.5, "max_depth_m": 5.0, "start_from_initial": False})
     cfg = flying.model_copy(update={"refine": refine})
     c = RigCalibration.symmetric(320, 240)
     panels = [Panel(2.0, -0.6, 0.0, -1, 1), Panel(3.5, 0.0, 0.7, -1, 1), Panel(5.0, -1.5, -0.6, -1, 1)]
@@ -103,7 +104,7 @@ def test_scale_refinement_recovers_an_oracle_scale() -> None:
     scale error of the mono depth (it holds t, so an oracle offset is not its job)."""
     base = load_config()
     refine = base.refine.model_copy(update={"model": "scale", "points": "pixels", "min_points": 60,
-                                            "outlier_rel": 0.4, "max_depth_m": 4.0})
+                                            "outlier_rel": 0.4, "max_depth_m": 4.0, "start_from_initial": False})
     cfg = base.model_copy(update={"refine": refine})
     oracle = cfg.mono.oracle.model_copy(update={"offset_m": 0.0})
     c = RigCalibration.symmetric(320, 240)

@@ -97,3 +97,57 @@ def test_pixel_points_are_the_stereo_pixels() -> None:
     x, y = reliable_points(labels, 1, mono, stereo, SCALE)
     assert x.size == 3 * 8 - 2 and np.all(x == 2.0)
     assert sorted(set(y.tolist())) == [3.0, 30.0]
+
+
+GUARDED = SCALE.model_copy(update={"scale_bounds": (0.4, 2.5), "start_from_initial": True})
+
+
+def _sky_mismatch_frame() -> tuple[np.ndarray, np.ndarray]:
+    # low_texture_walls seed 0 at t = 6.4 s (scale fit of 815b7c7): 92 overlap pixels whose
+    # mono depth is far (sky, a bare wall) and whose stereo match sits at the largest
+    # disparity (about 0.25 m): log(stereo / mono) = -4.6, tightly clustered
+    rng = np.random.default_rng(7)
+    x = rng.uniform(22.0, 30.0, 92)
+    return x, x * np.exp(rng.uniform(-4.84, -4.11, x.size))
+
+
+def test_a_consistent_mismatch_of_far_pixels_collapses_the_unguarded_scale() -> None:
+    # the failure the guard is for: with bounds [1e-3, 1e3] and the first fit replacing the
+    # state, one such frame sets s to about 0.01 (every depth 1 % of the network's: blocked)
+    f = ScaleOffsetFilter(SCALE.model_copy(update={"max_depth_m": 4.0}))
+    x, y = _sky_mismatch_frame()
+    assert f.update(x, y, 0).updated
+    assert f.scale < 0.05
+
+
+def test_the_guarded_scale_ignores_far_pixels_mismatched_near() -> None:
+    f = ScaleOffsetFilter(GUARDED)
+    x, y = _sky_mismatch_frame()
+    for k in range(5):
+        r = f.update(x, y, k * 100_000_000)
+        assert not r.updated, r.reason
+    assert f.scale == 1.0
+
+
+def test_the_guarded_filter_starts_at_the_initial_scale() -> None:
+    # the first accepted fit moves s by one frame's share of the time constant, not all of it
+    f = ScaleOffsetFilter(GUARDED)
+    x = np.linspace(0.5, 1.8, 100)
+    assert f.update(x, 2.0 * x, 0).updated and f.scale == 1.0  # no elapsed time yet
+    assert f.update(x, 2.0 * x, 100_000_000).updated
+    a = 1.0 - math.exp(-0.1 / GUARDED.time_constant_s)
+    assert f.scale == pytest.approx(1.0 + a * (2.0 - 1.0), rel=1e-9)
+    for k in range(2, 80):
+        f.update(x, 2.0 * x, k * 100_000_000)
+    assert f.scale == pytest.approx(2.0, rel=0.02)
+
+
+@FAST
+@given(st.floats(0.001, 1000.0), st.integers(0, 2**31))
+def test_the_guarded_scale_never_leaves_its_bounds(s: float, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    f = ScaleOffsetFilter(GUARDED)
+    for k in range(10):
+        x = rng.uniform(0.2, 30.0, 200)
+        f.update(x, s * x * np.exp(0.05 * rng.standard_normal(x.size)), k * 100_000_000)
+        assert GUARDED.scale_bounds[0] <= f.scale <= GUARDED.scale_bounds[1]
