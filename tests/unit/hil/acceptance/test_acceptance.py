@@ -24,9 +24,10 @@ from hil.acceptance import (  # noqa: E402
     sha256_file,
 )
 from hil.cli import main  # noqa: E402
+from hil.scenario import world_spec  # noqa: E402
 
 REQUIRED = {"takeoff_hover_land", "goal_open", "forest_sparse", "forest_dense", "obstacle_3d", "narrow_passage",
-            "moving_obstacle", "stereo_dropouts", "offboard_loss"}
+            "moving_obstacle", "low_texture_walls", "stereo_dropouts", "offboard_loss"}
 
 
 def test_shipped_profile_covers_the_issue() -> None:
@@ -39,6 +40,7 @@ def test_shipped_profile_covers_the_issue() -> None:
     sparse = check_scenario(by["forest_sparse"])
     assert sparse.world["generator"]["density_per_100m2"] == 5.0
     assert check_scenario(by["forest_dense"]).world["generator"]["density_per_100m2"] == 15.0
+    assert world_spec(check_scenario(by["low_texture_walls"]).world).texture == "low"
 
 
 def test_profile_errors_name_the_key(tmp_path: Path) -> None:
