@@ -138,26 +138,62 @@ class ScaleOffsetFilter:
             return self._skip(n, 0, f"n={n} < threshold {self.cfg.min_points}")
         if self.cfg.model == "scale":
             return self._update_scale(x, y, n, time_ns, prev_ns)
+        return self._update_affine(x, y, n, time_ns, prev_ns)
+
+    def _update_affine(self, x: F64, y: F64, n: int, time_ns: int, prev_ns: int | None) -> UpdateResult:
+        """``model: affine``: eq. (3) by weighted OLS on the near inliers (module docstring)."""
         if float(np.ptp(x)) <= 1e-9 * float(np.max(np.abs(x))):
             return self._skip(n, 0, "degenerate: mono depths all equal")
-        # far points: selected on the INDEPENDENT variable (mono mapped by the prior, or by a
-        # robust fit of this frame before the first update). Cutting on the stereo depth
-        # itself (the dependent variable) flattens the slope: s too small, t too large.
-        # Both the prior and this frame's line nominate near points, so a wrong prior that
-        # maps everything beyond max_depth_m cannot starve the filter for ever.
+        near = self._near_points(x, y)
+        if isinstance(near, str):
+            return self._skip(n, 0, near)
+        x, y = x[near], y[near]
+        gate = self._inlier_seed(x, y)
+        if gate is None:
+            return self._skip(n, 0, "no robust preliminary fit")
+        inl, seed = gate
+        # stereo depth error grows as d^2 (a disparity error of a fraction of a pixel), so a
+        # far point is worth far less than a near one: weights 1/d^p with d the seed line's
+        # depth (a function of mono only, so the weights do not select on the stereo value)
+        wts = self._weights(seed[0] * x + seed[1])
+        n_in = int(inl.sum())
+        if n_in < self.cfg.min_points:
+            return self._skip(n, n_in, f"inliers n={n_in} < threshold {self.cfg.min_points}")
+        fit = ols_fit(x[inl], y[inl], wts[inl])
+        if fit is None:
+            return self._skip(n, n_in, "degenerate denominator")
+        fit, inl = self._reselect(x, y, wts, fit, inl)
+        xi, yi, n_in = x[inl], y[inl], int(inl.sum())
+        s, t = fit
+        r2 = _r_squared(xi, yi)
+        if r2 < self.cfg.min_r2:
+            return self._skip(n, n_in, f"poor fit: R^2={r2:.2f} < {self.cfg.min_r2}")
+        return self._accept(s, t, n, n_in, time_ns, prev_ns)
+
+    def _near_points(self, x: F64, y: F64) -> NDArray[np.bool_] | str:
+        """The near points, or why there are too few.
+
+        Far points are selected on the INDEPENDENT variable (mono mapped by the prior, or by a
+        robust fit of this frame before the first update). Cutting on the stereo depth itself
+        (the dependent variable) flattens the slope: s too small, t too large. Both the prior
+        and this frame's line nominate near points, so a wrong prior that maps everything
+        beyond max_depth_m cannot starve the filter for ever."""
         ts_all = _theil_sen(x, y)
         if ts_all is None and not self.initialised:
-            return self._skip(n, 0, "no robust preliminary fit")
+            return "no robust preliminary fit"
         near = np.zeros(x.shape, dtype=bool)
         for line in ([(self.scale, self.offset_m)] if self.initialised else []) + ([ts_all] if ts_all else []):
             near |= line[0] * x + line[1] <= self.cfg.max_depth_m
         if int(near.sum()) < self.cfg.min_points:
-            return self._skip(n, 0, f"n={int(near.sum())} near points < threshold {self.cfg.min_points}")
-        x, y = x[near], y[near]
-        # inlier gate (the paper's 50 % rule): seeded from the prior AND from this frame's
-        # Theil-Sen line; Theil-Sen wins only when it keeps a quarter more points than the
-        # prior, so a wrong prior cannot lock itself in, and Theil-Sen's 29 % breakdown point
-        # does not bind while the prior is good
+            return f"n={int(near.sum())} near points < threshold {self.cfg.min_points}"
+        return near
+
+    def _inlier_seed(self, x: F64, y: F64) -> tuple[NDArray[np.bool_], tuple[float, float]] | None:
+        """The inlier gate (the paper's 50 % rule) and the line that seeded it.
+
+        Seeded from the prior AND from this frame's Theil-Sen line; Theil-Sen wins only when it
+        keeps a quarter more points than the prior, so a wrong prior cannot lock itself in, and
+        Theil-Sen's 29 % breakdown point does not bind while the prior is good."""
         ts_near = _theil_sen(x, y)
         g_ts = None if ts_near is None else np.abs(ts_near[0] * x + ts_near[1] - y) <= self.cfg.outlier_rel * y
         inl = g_ts
@@ -166,22 +202,16 @@ class ScaleOffsetFilter:
             if g_ts is None or int(g_ts.sum()) < 1.25 * int(g_prior.sum()):
                 inl = g_prior
         if inl is None:
-            return self._skip(n, 0, "no robust preliminary fit")
-        # stereo depth error grows as d^2 (a disparity error of a fraction of a pixel), so a
-        # far point is worth far less than a near one: weights 1/d^p with d the seed line's
-        # depth (a function of mono only, so the weights do not select on the stereo value)
+            return None
         seed = (self.scale, self.offset_m) if inl is not g_ts or ts_near is None else ts_near
-        seed = seed if seed[0] > 0 else (1.0, 0.0)
-        wts = self._weights(seed[0] * x + seed[1])
-        xi, yi = x[inl], y[inl]
-        n_in = int(xi.size)
-        if n_in < self.cfg.min_points:
-            return self._skip(n, n_in, f"inliers n={n_in} < threshold {self.cfg.min_points}")
-        fit = ols_fit(xi, yi, wts[inl])
-        if fit is None:
-            return self._skip(n, n_in, "degenerate denominator")
-        # re-selection with the OLS fit itself (up to 3 times) (the preliminary Theil-Sen line can let
-        # a few outliers in where the stereo depth is small); keep it only if enough remain
+        return inl, (seed if seed[0] > 0 else (1.0, 0.0))
+
+    def _reselect(
+        self, x: F64, y: F64, wts: F64, fit: tuple[float, float], inl: NDArray[np.bool_]
+    ) -> tuple[tuple[float, float], NDArray[np.bool_]]:
+        """Re-select the inliers with the OLS fit itself (up to 3 times): the preliminary
+        Theil-Sen line can let a few outliers in where the stereo depth is small; a new
+        selection is kept only if enough points remain."""
         for _ in range(3):
             inl2 = np.abs(fit[0] * x + fit[1] - y) <= self.cfg.outlier_rel * y
             if int(inl2.sum()) < self.cfg.min_points or np.array_equal(inl2, inl):
@@ -189,12 +219,8 @@ class ScaleOffsetFilter:
             fit2 = ols_fit(x[inl2], y[inl2], wts[inl2])
             if fit2 is None:
                 break
-            fit, inl, xi, yi, n_in = fit2, inl2, x[inl2], y[inl2], int(inl2.sum())
-        s, t = fit
-        r2 = _r_squared(xi, yi)
-        if r2 < self.cfg.min_r2:
-            return self._skip(n, n_in, f"poor fit: R^2={r2:.2f} < {self.cfg.min_r2}")
-        return self._accept(s, t, n, n_in, time_ns, prev_ns)
+            fit, inl = fit2, inl2
+        return fit, inl
 
     def _accept(self, s: float, t: float, n: int, n_in: int, time_ns: int, prev_ns: int | None) -> UpdateResult:
         """Bounds check, then the first-order filter (the first accepted update initialises)."""
