@@ -286,105 +286,168 @@ class CorridorPlanner:
         """One frame's command. ``points_fr`` are this frame's obstacle points (remembered for
         later frames); ``moving_fr`` are those of them that move, with their velocities
         (body frame, forward/right), met where they will be (avoidance/tracks.py)."""
-        cfg, av = self.cfg, self.avoid
-        remembered = self._remember(points_fr, position_ne_m, yaw_rad, t_ns)
-        if log.isEnabledFor(logging.DEBUG) and remembered.size:
-            o = np.argsort(np.hypot(remembered[:, 0], remembered[:, 1]))[:3]
-            log.debug("corridor remembered nearest (fwd, right) m: %s of %d", np.round(remembered[o], 2).tolist(),
-                      len(remembered))
-        pts = np.concatenate([points_fr, remembered]) if remembered.size else points_fr
+        cfg = self.cfg
+        pts = self._obstacles(points_fr, position_ne_m, yaw_rad, t_ns)
         self._moving = moving_fr
         dn, de = goal_ne_m[0] - position_ne_m[0], goal_ne_m[1] - position_ne_m[1]
         dist = math.hypot(dn, de)
         psi_g = math.atan2(de, dn)
         if self.course_prev is None:
             self.course_prev = wrap_pi(yaw_rad)
-        dt_s = 0.1 if self.t_prev_ns is None else max(0.0, (t_ns - self.t_prev_ns) * 1e-9)
-        self.t_prev_ns = t_ns
-        cap = cfg.lookahead_m
-        cand = self.candidates()
+        dt_s = self._advance_clock(t_ns)
         th_goal = wrap_pi(psi_g - yaw_rad)
-        if abs(th_goal) <= cand[-1]:
-            cand = np.append(cand, th_goal)
+        cand = self._headings(th_goal)
         need = min(cfg.required_free_m, max(dist, 0.5))
         psi = wrap_pi_array(yaw_rad + cand)
-        # the normal corridor decides feasibility; the squeeze is the fallback; headings whose
-        # comfortable (wider) corridor is not free pay comfort_cost: a short squeeze beats a
-        # long detour, a wide gap beats a tight one
+        radius, free, tight = self._corridors(pts, cand, need)
+        blocked = not (free >= need).any() and float(np.max(free)) < cfg.blocked_free_m
+        if blocked:
+            chosen = self._recover(cand, free, th_goal, yaw_rad)
+        else:
+            chosen = self._choose(cand, psi, psi_g, free, tight, need)
+        self.chosen_prev = None if blocked else chosen
+        course = chosen if blocked else self._rate_limited(chosen, dt_s)
+        self.course_prev = course
+        th_course = wrap_pi(course - yaw_rad)
+        free_course = self._free_course(pts, th_course, radius)
+        v = 0.0 if blocked else self._speed(pts, free_course, th_course, yaw_rad, velocity_ne_mps, dist)
+        motion: float | None = None
+        if blocked:
+            motion, v = self._retreat(pts, yaw_rad, v)
+        return CorridorCommand(course, v, self._p_coll(pts), chosen, free_course, blocked, int(pts.shape[0]),
+                               motion)
+
+    def _obstacles(self, points_fr: F64, position_ne_m: tuple[float, float], yaw_rad: float, t_ns: int) -> F64:
+        """This frame's points and the remembered ones the cameras cannot see now (body frame);
+        this frame's points are remembered for later frames."""
+        remembered = self._remember(points_fr, position_ne_m, yaw_rad, t_ns)
+        if log.isEnabledFor(logging.DEBUG) and remembered.size:
+            o = np.argsort(np.hypot(remembered[:, 0], remembered[:, 1]))[:3]
+            log.debug("corridor remembered nearest (fwd, right) m: %s of %d", np.round(remembered[o], 2).tolist(),
+                      len(remembered))
+        return np.concatenate([points_fr, remembered]) if remembered.size else points_fr
+
+    def _advance_clock(self, t_ns: int) -> float:
+        """Seconds since the previous frame (0.1 on the first), and this frame's time kept."""
+        dt_s = 0.1 if self.t_prev_ns is None else max(0.0, (t_ns - self.t_prev_ns) * 1e-9)
+        self.t_prev_ns = t_ns
+        return dt_s
+
+    def _headings(self, th_goal: float) -> F64:
+        """The candidate headings (body frame), plus the goal's bearing when it is in view."""
+        cand = self.candidates()
+        if abs(th_goal) <= cand[-1]:
+            cand = np.append(cand, th_goal)
+        return cand
+
+    def _corridors(self, pts: F64, cand: F64, need: float) -> tuple[float, F64, F64]:
+        """The corridor radius flown, the free distance along each candidate at that radius,
+        and per candidate 1.0 where its comfortable (wider) corridor is not free, else 0.0.
+
+        The normal corridor decides feasibility; the squeeze is the fallback; headings whose
+        comfortable corridor is not free pay comfort_cost: a short squeeze beats a long
+        detour, a wide gap beats a tight one."""
+        cfg = self.cfg
         radius = cfg.radius_m
         free = self._free(pts, cand, radius)
         if not (free >= need).any() and cfg.min_radius_m < cfg.radius_m:
             radius = cfg.min_radius_m
             free = self._free(pts, cand, radius)
-        feasible = free >= need
         tight = np.zeros_like(cand)
         if cfg.comfort_cost > 0 and cfg.comfort_radius_m > radius:
             tight = (self._free(pts, cand, cfg.comfort_radius_m) < need).astype(np.float64)
-        blocked = False
-        if feasible.any():
-            # hysteresis against the previous CHOICE, not the rate-limited course: with two gaps
-            # either side of a trunk, the course between them is equally far from both, and
-            # alternating choices would fly it straight into the trunk
-            ref = self.course_prev if self.chosen_prev is None else self.chosen_prev
-            cost = (np.abs(wrap_pi_array(psi - psi_g)) + cfg.switch_cost * np.abs(wrap_pi_array(psi - ref))
-                    + cfg.comfort_cost * tight)
-            cost = np.where(feasible, cost, np.inf)
-            # exact ties: to the right (deterministic, documented)
-            order = np.lexsort((-cand, cost))
-            chosen = float(psi[order[0]])
-            self.blocked_side = 0
-        else:
-            best = float(np.max(free))
-            if best < cfg.blocked_free_m:
-                blocked = True
-                if self.blocked_side == 0:
-                    right = float(np.mean(free[cand > 0])) if (cand > 0).any() else 0.0
-                    left = float(np.mean(free[cand < 0])) if (cand < 0).any() else 0.0
-                    side_goal = 1 if th_goal >= 0 else -1
-                    self.blocked_side = side_goal if abs(right - left) < 1e-9 else (1 if right > left else -1)
-                chosen = wrap_pi(yaw_rad + self.blocked_side * math.radians(cfg.recover_turn_deg))
-            else:
-                cost = -free + 1e-3 * np.abs(wrap_pi_array(psi - psi_g))
-                chosen = float(psi[int(np.argmin(cost))])
-                self.blocked_side = 0
-        self.chosen_prev = None if blocked else chosen
-        max_step = math.radians(cfg.yaw_rate_max_dps) * max(dt_s, 1e-3)
-        if blocked:
-            course = chosen
-        else:
-            course = wrap_pi(self.course_prev + float(np.clip(wrap_pi(chosen - self.course_prev), -max_step, max_step)))
-        self.course_prev = course
-        th_course = wrap_pi(course - yaw_rad)
+        return radius, free, tight
+
+    def _choose(self, cand: F64, psi: F64, psi_g: float, free: F64, tight: F64, need: float) -> float:
+        """The heading (NED) chosen when not blocked: the cheapest feasible one, else the freest."""
+        cfg = self.cfg
+        self.blocked_side = 0
+        feasible = free >= need
+        if not feasible.any():
+            cost = -free + 1e-3 * np.abs(wrap_pi_array(psi - psi_g))
+            return float(psi[int(np.argmin(cost))])
+        # hysteresis against the previous CHOICE, not the rate-limited course: with two gaps
+        # either side of a trunk, the course between them is equally far from both, and
+        # alternating choices would fly it straight into the trunk
+        ref = self.course_prev if self.chosen_prev is None else self.chosen_prev
+        assert ref is not None  # step() sets course_prev first
+        cost = (np.abs(wrap_pi_array(psi - psi_g)) + cfg.switch_cost * np.abs(wrap_pi_array(psi - ref))
+                + cfg.comfort_cost * tight)
+        cost = np.where(feasible, cost, np.inf)
+        # exact ties: to the right (deterministic, documented)
+        order = np.lexsort((-cand, cost))
+        return float(psi[order[0]])
+
+    def _recover(self, cand: F64, free: F64, th_goal: float, yaw_rad: float) -> float:
+        """Blocked: the yaw (NED) a recovery turn toward the freer half of the view reaches;
+        the side is picked once and kept until the vehicle is no longer blocked."""
+        if self.blocked_side == 0:
+            right = float(np.mean(free[cand > 0])) if (cand > 0).any() else 0.0
+            left = float(np.mean(free[cand < 0])) if (cand < 0).any() else 0.0
+            side_goal = 1 if th_goal >= 0 else -1
+            self.blocked_side = side_goal if abs(right - left) < 1e-9 else (1 if right > left else -1)
+        return wrap_pi(yaw_rad + self.blocked_side * math.radians(self.cfg.recover_turn_deg))
+
+    def _rate_limited(self, chosen: float, dt_s: float) -> float:
+        """The previous course moved toward ``chosen`` by at most the yaw rate over ``dt_s``."""
+        assert self.course_prev is not None  # step() sets it first
+        max_step = math.radians(self.cfg.yaw_rate_max_dps) * max(dt_s, 1e-3)
+        return wrap_pi(self.course_prev + float(np.clip(wrap_pi(chosen - self.course_prev), -max_step, max_step)))
+
+    def _free_course(self, pts: F64, th_course: float, radius: float) -> float:
+        """The free distance along the commanded course (body frame); a course outside the
+        view is not seen now, so it gets no more than a creep."""
         free_course = float(self._free(pts, np.array([th_course]), radius)[0])
         if abs(th_course) > self.view_half_rad:
-            free_course = min(free_course, cfg.blocked_free_m)  # not seen now: creep only
-        v = 0.0
-        if not blocked:
-            v = min(av.v_max_mps, self.safe_speed(free_course))
-            if velocity_ne_mps is not None and math.hypot(*velocity_ne_mps) > 0.3:
-                # the vehicle keeps flying its present velocity while it turns to the new
-                # course: that direction must be free enough to brake in, too
-                # while it turns, it sweeps every direction between the two: check them all
-                th_vel = wrap_pi(math.atan2(velocity_ne_mps[1], velocity_ne_mps[0]) - yaw_rad)
-                sweep = th_vel + np.linspace(0.0, 1.0, 7) * wrap_pi(th_course - th_vel)
-                free_vel = float(np.min(self._free(pts, sweep, cfg.min_radius_m)))
-                v = min(v, self.safe_speed(free_vel))
-            if av.arrival_gain_per_s > 0:
-                v = min(v, av.arrival_gain_per_s * dist)
-        motion: float | None = None
-        if blocked and pts.size and cfg.retreat_mps > 0:
-            # backing off: stopped nearer than radius_m to something, the vehicle would turn in
-            # place with its props beside a trunk; it moves straight away from the nearest point
-            rng = np.hypot(pts[:, 0], pts[:, 1])
-            k = int(np.argmin(rng))
-            if rng[k] < cfg.radius_m:
-                motion = wrap_pi(yaw_rad + math.atan2(-pts[k, 1], -pts[k, 0]))
-                v = cfg.retreat_mps
-        ahead = float(free_distance(pts, np.array([0.0]), cfg.radius_m, cfg.block_k, cap)[0])
-        span = max(1e-6, av.d_c_m - cfg.stop_margin_m)
-        p_coll = float(np.clip((av.d_c_m - ahead) / span, 0.0, 1.0))
-        return CorridorCommand(course, v, p_coll, chosen, free_course, blocked, int(pts.shape[0]), motion)
+            free_course = min(free_course, self.cfg.blocked_free_m)  # not seen now: creep only
+        return free_course
 
+    def _speed(
+        self,
+        pts: F64,
+        free_course: float,
+        th_course: float,
+        yaw_rad: float,
+        velocity_ne_mps: tuple[float, float] | None,
+        dist: float,
+    ) -> float:
+        """The speed along the commanded course when not blocked: one it can stop from along
+        the course and along every direction it sweeps from its present velocity to the
+        course, at most V_max and arrival_gain·distance."""
+        cfg, av = self.cfg, self.avoid
+        v = min(av.v_max_mps, self.safe_speed(free_course))
+        if velocity_ne_mps is not None and math.hypot(*velocity_ne_mps) > 0.3:
+            # the vehicle keeps flying its present velocity while it turns to the new
+            # course: that direction must be free enough to brake in, too
+            # while it turns, it sweeps every direction between the two: check them all
+            th_vel = wrap_pi(math.atan2(velocity_ne_mps[1], velocity_ne_mps[0]) - yaw_rad)
+            sweep = th_vel + np.linspace(0.0, 1.0, 7) * wrap_pi(th_course - th_vel)
+            free_vel = float(np.min(self._free(pts, sweep, cfg.min_radius_m)))
+            v = min(v, self.safe_speed(free_vel))
+        if av.arrival_gain_per_s > 0:
+            v = min(v, av.arrival_gain_per_s * dist)
+        return v
+
+    def _retreat(self, pts: F64, yaw_rad: float, v: float) -> tuple[float | None, float]:
+        """Blocked: the direction (NED) and speed of backing off, or (None, ``v``) unchanged.
+
+        Stopped nearer than radius_m to something, the vehicle would turn in place with its
+        props beside a trunk; it moves straight away from the nearest point."""
+        cfg = self.cfg
+        if not (pts.size and cfg.retreat_mps > 0):
+            return None, v
+        rng = np.hypot(pts[:, 0], pts[:, 1])
+        k = int(np.argmin(rng))
+        if rng[k] < cfg.radius_m:
+            return wrap_pi(yaw_rad + math.atan2(-pts[k, 1], -pts[k, 0])), cfg.retreat_mps
+        return None, v
+
+    def _p_coll(self, pts: F64) -> float:
+        """The danger straight ahead: clip((d_c − free(0)) / (d_c − stop_margin), 0, 1)."""
+        cfg, av = self.cfg, self.avoid
+        ahead = float(free_distance(pts, np.array([0.0]), cfg.radius_m, cfg.block_k, cfg.lookahead_m)[0])
+        span = max(1e-6, av.d_c_m - cfg.stop_margin_m)
+        return float(np.clip((av.d_c_m - ahead) / span, 0.0, 1.0))
 
 def wrap_pi_array(a: F64 | float) -> F64:
     return (np.asarray(a, dtype=np.float64) + math.pi) % (2.0 * math.pi) - math.pi
