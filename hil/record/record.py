@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -351,50 +351,102 @@ def _iter_bag(
     return gen2(), "salvaged-bag"
 
 
-def _rows_from_bag(msgs: Iterable[tuple[str, int, Any]]) -> Iterator[dict[str, Any]]:
-    """Bag messages -> sidecar-format rows (the state topics are joined on their stamps)."""
-    truth: dict[int, tuple[Any, Any, Any]] = {}
-    est: dict[int, tuple[Any, Any, float]] = {}
-    clear: dict[int, float] = {}
-    for topic, t, msg in msgs:
+def _value_row(topic: str, t: int, msg: Any) -> dict[str, Any]:
+    return {"k": "value", "t": t, "name": topic[len(tp.TOPIC_VALUES_PREFIX) :], "value": float(msg.data)}
+
+
+def _cmd_row(t: int, msg: Any) -> dict[str, Any]:
+    d = json.loads(msg.data)
+    return {"k": "cmd", "t": d["t_applied_ns"], "cap": d["capture_ns"],
+            "v": d["velocity_ned"], "yaw": d["yaw_rad"], "yawrate": d["yaw_rate_radps"],
+            "mask": d["type_mask"], "frame": d["frame"]}
+
+
+def _event_row(t: int, msg: Any) -> dict[str, Any]:
+    d = json.loads(msg.data)
+    return {"k": "event", "t": d["t_ns"], "kind": d["kind"], "text": d["text"]}
+
+
+def _collision_row(t: int, msg: Any) -> dict[str, Any]:
+    d = json.loads(msg.data)
+    return {"k": "collision", "t": d["t_ns"], "p": d["position_enu"], "other": d["other"]}
+
+
+def _frames_row(t: int, msg: Any) -> dict[str, Any]:
+    d = json.loads(msg.data)
+    return {"k": "frames", "t": d["capture_ns"], "seq": d["seq"], "images": d["images"]}
+
+
+def _origin_row(t: int, msg: Any) -> dict[str, Any] | None:
+    o = tp.parse_origin_tf(msg)
+    return None if o is None else {"k": "origin", "t": t, "p": o.tolist()}
+
+
+def _summary_row(t: int, msg: Any) -> dict[str, Any]:
+    return {"k": "summary", "summary": json.loads(msg.data)}
+
+
+# the topics that become one sidecar row per message (the stack's values aside: a prefix)
+_ROW_OF_TOPIC: dict[str, Callable[[int, Any], dict[str, Any] | None]] = {
+    tp.TOPIC_SETPOINT_MAV: _cmd_row,
+    tp.TOPIC_EVENTS: _event_row,
+    tp.TOPIC_COLLISIONS: _collision_row,
+    tp.TOPIC_FRAME_SET: _frames_row,
+    tp.TOPIC_TF_STATIC: _origin_row,
+    tp.TOPIC_SUMMARY: _summary_row,
+}
+
+
+@dataclass
+class _StateJoin:
+    """The three state topics of each sample (truth, estimate, clearance), keyed by stamp."""
+
+    truth: dict[int, tuple[Any, Any, Any]] = field(default_factory=dict)
+    est: dict[int, tuple[Any, Any, float]] = field(default_factory=dict)
+    clear: dict[int, float] = field(default_factory=dict)
+
+    def add(self, topic: str, t: int, msg: Any) -> bool:
+        """Keep ``msg`` if it is on a state topic; False if it is not."""
         if topic == tp.TOPIC_ODOM_TRUTH:
             ts, p, v, q = tp.parse_truth(msg)
-            truth[ts] = (p, v, q)
+            self.truth[ts] = (p, v, q)
         elif topic == tp.TOPIC_ODOM_EST:
             ts, p, v, y = tp.parse_estimate(msg)
-            est[ts] = (p, v, y)
+            self.est[ts] = (p, v, y)
         elif topic == tp.TOPIC_CLEARANCE:
-            clear[t] = float(msg.data)
-        elif topic.startswith(tp.TOPIC_VALUES_PREFIX):
-            yield {"k": "value", "t": t, "name": topic[len(tp.TOPIC_VALUES_PREFIX) :],
-                   "value": float(msg.data)}
-        elif topic == tp.TOPIC_SETPOINT_MAV:
-            d = json.loads(msg.data)
-            yield {"k": "cmd", "t": d["t_applied_ns"], "cap": d["capture_ns"],
-                   "v": d["velocity_ned"], "yaw": d["yaw_rad"], "yawrate": d["yaw_rate_radps"],
-                   "mask": d["type_mask"], "frame": d["frame"]}
-        elif topic == tp.TOPIC_EVENTS:
-            d = json.loads(msg.data)
-            yield {"k": "event", "t": d["t_ns"], "kind": d["kind"], "text": d["text"]}
-        elif topic == tp.TOPIC_COLLISIONS:
-            d = json.loads(msg.data)
-            yield {"k": "collision", "t": d["t_ns"], "p": d["position_enu"], "other": d["other"]}
-        elif topic == tp.TOPIC_FRAME_SET:
-            d = json.loads(msg.data)
-            yield {"k": "frames", "t": d["capture_ns"], "seq": d["seq"], "images": d["images"]}
-        elif topic == tp.TOPIC_TF_STATIC:
-            o = tp.parse_origin_tf(msg)
-            if o is not None:
-                yield {"k": "origin", "t": t, "p": o.tolist()}
-        elif topic == tp.TOPIC_SUMMARY:
-            yield {"k": "summary", "summary": json.loads(msg.data)}
-    for ts, (p, v, q) in truth.items():
-        if ts not in est or ts not in clear:
-            continue  # a torn tail: the three topics of one sample are written together
-        ep, ev, ey = est[ts]
-        yield {"k": "state", "t": ts, "tp": p.tolist(), "tv": v.tolist(), "tq": q.tolist(),
-               "ep": ep.tolist(), "ev": ev.tolist(), "ey": ey, "c": clear[ts]}
+            self.clear[t] = float(msg.data)
+        else:
+            return False
+        return True
 
+    def rows(self) -> Iterator[dict[str, Any]]:
+        """One state row per sample with all three topics, in the truth topic's order."""
+        for ts, (p, v, q) in self.truth.items():
+            if ts not in self.est or ts not in self.clear:
+                continue  # a torn tail: the three topics of one sample are written together
+            ep, ev, ey = self.est[ts]
+            yield {"k": "state", "t": ts, "tp": p.tolist(), "tv": v.tolist(), "tq": q.tolist(),
+                   "ep": ep.tolist(), "ev": ev.tolist(), "ey": ey, "c": self.clear[ts]}
+
+
+def _row_of_message(topic: str, t: int, msg: Any) -> dict[str, Any] | None:
+    """The sidecar row of one message on a non-state topic; None for a topic that has none."""
+    if topic.startswith(tp.TOPIC_VALUES_PREFIX):
+        return _value_row(topic, t, msg)
+    make = _ROW_OF_TOPIC.get(topic)
+    return None if make is None else make(t, msg)
+
+
+def _rows_from_bag(msgs: Iterable[tuple[str, int, Any]]) -> Iterator[dict[str, Any]]:
+    """Bag messages -> sidecar-format rows (the state topics are joined on their stamps)."""
+    states = _StateJoin()
+    for topic, t, msg in msgs:
+        if states.add(topic, t, msg):
+            continue
+        row = _row_of_message(topic, t, msg)
+        if row is not None:
+            yield row
+    yield from states.rows()
 
 _NON_IMAGE = {
     tp.TOPIC_ODOM_TRUTH, tp.TOPIC_ODOM_EST, tp.TOPIC_CLEARANCE, tp.TOPIC_SETPOINT_MAV,
