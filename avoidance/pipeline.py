@@ -234,12 +234,12 @@ class AvoidancePipeline:
 
         The regression fixes one scale and offset for the whole image, and the network reads a
         wall or a trunk that fills the view too far away; stereo at 1-4 m is the better
-        measurement there. Below the horizon it counts too: the top of a beam just under the
-        cameras, seen at a grazing angle, looks like ground to the network and is lost with
-        it, and stereo measures it. The ground itself stays out: within stereo range a ground
-        match, even one a third too near, lies under the flight band, and the band and ground
-        rules of :func:`avoidance.corridor.points_from_depth` drop it
-        (tests/unit/avoidance/test_stereo_below_horizon.py)."""
+        measurement there. Below the cut stereo is not used: there it mostly sees the ground.
+        A lower cut lets it see the top of a beam just under the cameras, which the network
+        reads as ground, while the band and ground rules of
+        :func:`avoidance.corridor.points_from_depth` still drop the ground, even matched a third
+        too near (tests/unit/avoidance/test_stereo_below_horizon.py); docs/stack.md ("fifth
+        session") has what a -40 deg cut gave on held-out fields and why -3 stays."""
         d = per.refined_m[cam]
         st = per.stereo_m.get(cam)
         cc = self.cfg.corridor

@@ -2,9 +2,11 @@
 
 A beam at flight height whose top lies just under the cameras fills the lower half of the
 view; its top face, seen at a grazing angle, looks like ground to the network, so the refined
-depth puts it on the ground and the corridor drops it. Stereo measures it where it is. These
-tests pin both sides of the rule: such a surface becomes corridor points, and the ground,
-matched with the errors SGBM makes, does not."""
+depth puts it on the ground and the corridor drops it. Stereo measures it where it is, once
+``stereo_min_elevation_deg`` lets stereo count below the horizon (-40 here; the shipped -3
+does not: docs/stack.md, "fifth session", says why it stays). These tests pin both sides of
+that option: such a surface becomes corridor points, and the ground, matched with the errors
+SGBM makes, does not."""
 
 from __future__ import annotations
 
@@ -19,8 +21,11 @@ from avoidance.pipeline import AvoidancePipeline, Perception, StageTimes
 ALT_M = 1.5
 
 
-def _setup():
+def _setup(min_elevation_deg: float = -40.0):
     cfg = load_config()
+    cfg = cfg.model_copy(
+        update={"corridor": cfg.corridor.model_copy(update={"stereo_min_elevation_deg": min_elevation_deg})}
+    )
     p = AvoidancePipeline(RigCalibration.symmetric(160, 120), cfg, OracleDepthEstimator(cfg.mono.oracle, seed=0))
     rays = p._geometry(160, 120).rays[LEFT]
     r = rays.rays_flu
@@ -41,16 +46,19 @@ def _stereo_points(cfg, p, rays, refined, stereo):
     return points_from_depth(sd, CameraRays(rays.rays_flu, rays.origin_flu_m, 1), ALT_M, cfg.corridor)
 
 
+def _beam_face(rays, bearing):
+    """A vertical face 0.8 m ahead, 0.2-0.45 m under the camera (a 0.25 m beam at flight
+    height whose top is just below the cameras), in the overlap: its pixels and their depth."""
+    r = rays.rays_flu
+    z_depth = 0.8 / r[..., 0]  # unit-z rays: the depth that puts the point 0.8 m ahead
+    drop = -(z_depth * r[..., 2] + rays.origin_flu_m[2])
+    return (drop >= 0.2) & (drop <= 0.45) & (np.abs(bearing) < 10.0), z_depth
+
+
 def test_a_beam_under_the_horizon_that_the_network_reads_as_ground_is_seen_by_stereo():
     cfg, p, rays, elev, bearing, refined = _setup()
-    # a vertical face 0.8 m ahead, 0.2-0.45 m under the camera (a 0.25 m beam at flight height
-    # whose top is just below the cameras), in the overlap
-    r = rays.rays_flu
-    face_x = 0.8 + 0.0 * r[..., 0]
-    z_depth = face_x / r[..., 0]  # unit-z rays: depth along the camera axis of this ray
-    drop = -(z_depth * r[..., 2] + rays.origin_flu_m[2])
-    on_face = (drop >= 0.2) & (drop <= 0.45) & (np.abs(bearing) < 10.0)
-    assert on_face.sum() > 100 and elev[on_face].max() < -3.0  # all of it under the old -3 deg cut
+    on_face, z_depth = _beam_face(rays, bearing)
+    assert on_face.sum() > 100 and elev[on_face].max() < -3.0  # all of it under a -3 deg cut
     stereo = np.where(on_face, z_depth, np.nan)
     pts = _stereo_points(cfg, p, rays, refined, stereo)
     assert len(pts) > 50
@@ -68,4 +76,5 @@ def test_the_ground_matched_a_third_too_near_gives_no_point():
     stereo = np.where(below, refined / 1.5, np.nan)
     pts = _stereo_points(cfg, p, rays, refined, stereo)
     assert len(pts) == 0
+
 
