@@ -206,6 +206,9 @@ class CorridorConfig(_Strict):
     brake_tau_s: float = Field(default=0.6, gt=0.0, description="velocity decay time constant when braking (1/MPC_XY_VEL_P_ACC)")
     reaction_s: float = Field(default=0.3, ge=0.0, description="frame period + latency + control lag before braking")
     stop_margin_m: float = Field(default=0.6, ge=0.0, description="free distance kept when braking")
+    brake_from_actual: bool = Field(
+        default=False, description="faster than the free distance allows: command 2*safe - speed (brake harder)"
+    )
     stereo_max_m: float = Field(default=0.0, ge=0.0, description="stereo nearer than this and than refined depth wins (0: off)")
     stereo_window_px: Literal[3, 5] = Field(default=5, description="neighbourhood (px) of the stereo median")
     stereo_min_valid: float = Field(default=0.6, ge=0.0, le=1.0, description="share of valid matches it needs")

@@ -423,7 +423,15 @@ class CorridorPlanner:
             th_vel = wrap_pi(math.atan2(velocity_ne_mps[1], velocity_ne_mps[0]) - yaw_rad)
             sweep = th_vel + np.linspace(0.0, 1.0, 7) * wrap_pi(th_course - th_vel)
             free_vel = float(np.min(self._free(pts, sweep, cfg.min_radius_m)))
-            v = min(v, self.safe_speed(free_vel))
+            safe_vel = self.safe_speed(free_vel)
+            v = min(v, safe_vel)
+            speed = math.hypot(*velocity_ne_mps)
+            if cfg.brake_from_actual and speed > safe_vel:
+                # the vehicle is already faster than it can stop from in the free distance
+                # (a far-read trunk seen late, or the speed overshoot of a turn): commanding
+                # the safe speed would decelerate it by only P*(speed - safe); command as far
+                # below the safe speed as it is above, down to 0, and it brakes twice as hard
+                v = min(v, max(0.0, 2.0 * safe_vel - speed))
         if av.arrival_gain_per_s > 0:
             v = min(v, av.arrival_gain_per_s * dist)
         return v

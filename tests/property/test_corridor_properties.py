@@ -224,3 +224,41 @@ def test_ground_pushed_below_zero_by_the_offset_is_still_the_ground() -> None:
     depth = np.full((120, 160), 40.0, dtype=np.float32)
     depth[90:, :] = -0.2  # the lower image: ground, refined below zero
     assert len(points_from_depth(depth, cr, 1.5, CC)) == 0
+
+
+BRAKE = CC.model_copy(update={"brake_from_actual": True})
+
+
+def _speed_at(cc: CorridorConfig, pts: np.ndarray, speed_mps: float) -> float:
+    """The commanded speed one step sees with the vehicle flying north at ``speed_mps``."""
+    p = CorridorPlanner(cc, AV, VIEW_HALF)
+    return p.step(pts, (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000, (speed_mps, 0.0)).speed_mps
+
+
+@FAST
+@given(st.floats(1.0, 6.0), st.floats(-0.3, 0.3), st.floats(0.1, 0.4), st.floats(0.0, 3.0), st.floats(0.0, 1.0))
+@example(d=2.1, lateral=0.0, radius=0.2, u=2.5, du=0.0)  # forest_dense seed 1 (acceptance): 2.5 m/s, a trunk 2.1 m ahead
+def test_brake_from_actual_speed_never_commands_more_when_faster(d: float, lateral: float, radius: float, u: float,
+                                                                 du: float) -> None:
+    """``corridor.brake_from_actual``: a faster vehicle is never commanded a higher speed, it
+    is never commanded more than the law without the option, and below the speed at which
+    the law reads the velocity at all, the two laws agree."""
+    pts = trunk_points(d + radius, lateral, radius)
+    slow, fast = _speed_at(BRAKE, pts, u), _speed_at(BRAKE, pts, u + du)
+    assert fast <= slow + 1e-9
+    plain = _speed_at(CC, pts, u)
+    assert slow <= plain + 1e-9
+    if u <= 0.3:  # too slow for the velocity check: both laws ignore the actual speed
+        assert slow == pytest.approx(plain)
+
+
+def test_brake_from_actual_speed_commands_zero_when_twice_too_fast() -> None:
+    """At twice the speed the free distance allows, the command is 0 (the hardest braking
+    PX4's velocity loop gives), not the safe speed the law without the option commands."""
+    pts = trunk_points(2.3, 0.0, 0.2)  # surface 2.1 m ahead
+    p = CorridorPlanner(CC, AV, VIEW_HALF)
+    free = float(free_distance(pts, np.array([0.0]), CC.min_radius_m, CC.block_k, CC.lookahead_m)[0])
+    safe = p.safe_speed(free)
+    assert 0.5 < safe < 2.0
+    assert _speed_at(BRAKE, pts, 2.0 * safe + 0.1) == 0.0
+    assert _speed_at(CC, pts, 2.0 * safe + 0.1) > 0.5
