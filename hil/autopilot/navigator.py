@@ -48,11 +48,31 @@ class Navigator:
         self.hold_yaw = est.yaw
         self._rtl_phase = 0
         self.sp_type = None
+        if mode == "AUTO.LAND":
+            self.hold_pos = self.braking_stop(est)
         if mode == "AUTO.LOITER" and self._reposition is not None:
             self.hold_pos, ryaw = self._reposition
             if math.isfinite(ryaw):
                 self.hold_yaw = ryaw
         self._reposition = None
+
+    def braking_stop(self, est: Estimate) -> np.ndarray:
+        """Where a multirotor moving at the estimate's velocity comes to rest: PX4
+        navigator_main.cpp, ``Navigator::preproject_stop_point``, which land.cpp
+        (``Land::on_activation``) applies to the land point of a rotary wing so that the vehicle
+        does not overshoot and fly back while it descends. The distance is
+        ``math::trajectory::computeBrakingDistanceFromVelocity`` (lib/mathlib/math/TrajMath.hpp)
+        with accel MPC_ACC_HOR and accel_delay_max = 0.6 MPC_JERK_AUTO, i.e.
+        v (v / (2 MPC_ACC_HOR) + 0.6 s), along the course over ground."""
+        vn, ve = float(est.velocity_ned[0]), float(est.velocity_ned[1])
+        v = math.hypot(vn, ve)
+        pos = est.position_ned.copy()
+        if v <= 0.0 or not math.isfinite(v):
+            return pos
+        dist = v * (v / (2.0 * self.params["MPC_ACC_HOR"]) + 0.6)
+        pos[0] += dist * vn / v
+        pos[1] += dist * ve / v
+        return pos
 
     def forget_hold(self) -> None:
         """Disarmed: the next hold starts where the vehicle is then."""

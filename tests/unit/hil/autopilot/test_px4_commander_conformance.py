@@ -297,3 +297,35 @@ def test_flight_termination(make_ap: Factory) -> None:
     assert c.command(ARM, 1) == TR
     assert c.command(M.MAV_CMD_DO_FLIGHTTERMINATION, 0) == OK
     assert c.command(ARM, 1) == OK and not ap.lockdown
+
+
+def test_land_while_moving_lands_at_the_braking_stop_point(make_ap: Factory) -> None:
+    """PX4 src/modules/navigator/land.cpp, Land::on_activation: a rotary wing's land point is
+    moved by Navigator::preproject_stop_point (navigator_main.cpp) to where it can stop,
+    computeBrakingDistanceFromVelocity (lib/mathlib/math/TrajMath.hpp) = v (v / (2
+    MPC_ACC_HOR) + 0.6 s) along the course over ground, "otherwise the vehicle will overshoot
+    and go back". Offboard at 2 m/s north, then NAV_LAND: the vehicle never flies back south
+    and touches down near the projected point (the acceptance's offboard_loss check once
+    landed at 1.0 m/s flying back to where the failsafe began)."""
+    ap, c = make_ap(seed=4, params={"COM_DISARM_LAND": -1.0})
+    _takeoff(ap, c, alt=2.0)
+    for k in range(40):  # 4 s of velocity setpoints, 2 m/s north
+        _sp(ap, c, M.MAV_FRAME_LOCAL_NED, VEL_ONLY, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0)
+        if k == 0:
+            assert c.command(SET_MODE, CUSTOM, 6, 0) == OK
+        c.step(HZ // 10)
+    assert ap.mode == "OFFBOARD"
+    v = float(ap.estimate.velocity_ned[0])
+    assert v > 1.5
+    start_n = float(ap.estimate.position_ned[0])
+    expect_n = start_n + v * (v / (2.0 * 3.0) + 0.6)  # MPC_ACC_HOR 3 (PX4's default)
+    assert c.command(M.MAV_CMD_NAV_LAND) == OK and ap.mode == "AUTO.LAND"
+    min_vn = math.inf
+    for _ in range(80):
+        c.step(HZ // 10)
+        min_vn = min(min_vn, float(ap.estimate.velocity_ned[0]))
+        if ap.landed:
+            break
+    assert ap.landed
+    assert min_vn > -0.3, min_vn  # no fly-back
+    assert abs(float(ap.estimate.position_ned[0]) - expect_n) < 0.5
