@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from depthtrain.data import DepthSet, concat
+from depthtrain.errors import DatasetError
 from depthtrain.generate import GenConfig, generate_all
 from depthtrain.train import TrainConfig, train
 
@@ -36,7 +37,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.data == "harness":
         data, val = harness_training_data(run, data, args.harness_worlds, args.harness_poses,
                                           args.procedural_fraction, args.seed,
-                                          varied=args.harness_varied)
+                                          varied=args.harness_varied,
+                                          flight_worlds=args.harness_flight_worlds)
         suffix = "_harness"
     _log(f"train {len(data)} images ({data.style}), val {len(val)} ({val.style})")
     init_from = Path(args.init_from) if args.init_from else None
@@ -59,14 +61,17 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def harness_training_data(
     run: Path, procedural: DepthSet, n_worlds: int, poses: int, procedural_fraction: float,
-    seed: int, varied: bool = False,
+    seed: int, varied: bool = False, flight_worlds: int = 0,
 ) -> tuple[DepthSet, DepthSet]:
     """Fine-tuning data: vehicle/ worlds (HARNESS_TRAIN_WORLDS, or with ``varied``
     HARNESS_VARIED_WORLDS; train seeds) through the vehicle's rig at 160x120, plus a seeded
     ``procedural_fraction`` of the procedural training pairs (so the network keeps what it learnt
     there); validation on separate harness world seeds (always HARNESS_TRAIN_WORLDS, so runs
-    with and without ``varied`` are validated on the same images)."""
+    with and without ``varied`` are validated on the same images). ``flight_worlds`` more worlds
+    (seeds from HARNESS_FLIGHT_SEED0) are seen through the paper's ``flight`` rig (110 deg x 2),
+    so the network learns the wide rig's perspective too."""
     from depthtrain.harness_data import (
+        HARNESS_FLIGHT_SEED0,
         HARNESS_TRAIN_SEED0,
         HARNESS_TRAIN_WORLDS,
         HARNESS_VAL_SEED0,
@@ -83,8 +88,15 @@ def harness_training_data(
     va = cached_harness_set(d / "val_harness_160x120.npz", HARNESS_TRAIN_WORLDS,
                             harness_train_seeds(12, HARNESS_VAL_SEED0), 4, "160x120", log=_log,
                             seed=seed)
-    harness = DepthSet.load(tr)
-    parts = [harness]
+    parts = [DepthSet.load(tr)]
+    if flight_worlds > 0:
+        if HARNESS_TRAIN_SEED0 + n_worlds > HARNESS_FLIGHT_SEED0:
+            raise DatasetError(f"--harness-worlds {n_worlds} runs into the flight-rig world seeds "
+                               f"({HARNESS_FLIGHT_SEED0}+)")
+        fl = cached_harness_set(d / f"train_harness_{tag}flight_{flight_worlds}x{poses}_160x120.npz",
+                                worlds, harness_train_seeds(flight_worlds, HARNESS_FLIGHT_SEED0),
+                                poses, "160x120", log=_log, seed=seed, rig_preset="flight")
+        parts.append(DepthSet.load(fl))
     if procedural_fraction > 0:
         pairs = np.unique(procedural.pair)
         rng = np.random.default_rng([seed, 5])
@@ -141,6 +153,8 @@ def main(argv: list[str] | None = None) -> int:
                         "--procedural-fraction of the procedural pairs")
     t.add_argument("--harness-worlds", type=int, default=240, help="harness training worlds")
     t.add_argument("--harness-poses", type=int, default=5, help="captures per harness world")
+    t.add_argument("--harness-flight-worlds", type=int, default=0,
+                   help="add N harness worlds seen through the paper's flight rig (110 deg x 2)")
     t.add_argument("--procedural-fraction", type=float, default=0.5)
     t.set_defaults(func=cmd_train)
     e = sub.add_parser("eval", help="Table II on the test sets -> docs/depth.md")

@@ -43,6 +43,9 @@ HARNESS_TRAIN_SEED0 = 60_000
 HARNESS_VAL_SEED0 = 70_000
 HARNESS_UNSEEN_WORLDS: tuple[str, ...] = ("walls_low_texture", "moving")
 HARNESS_UNSEEN_SEEDS: tuple[int, ...] = tuple(range(80_000, 80_008))
+#: first world seed of the training views through the paper's ``flight`` rig (110 deg x 2),
+#: ``--harness-flight-worlds``: after the ``sim``-rig training seeds, before the validation ones
+HARNESS_FLIGHT_SEED0 = 65_000
 
 #: more varied training presets (``--harness-varied``): trunk radii from 6 cm to 0.8 m, denser
 #: and bigger boxes, more walls with more gaps (all with the vehicle's textures; never the
@@ -83,6 +86,9 @@ def harness_train_seeds(n_worlds: int, seed0: int = HARNESS_TRAIN_SEED0) -> list
     clash = set(seeds) & (set(HARNESS_TEST_SEEDS) | set(HARNESS_UNSEEN_SEEDS))
     if clash:
         raise DatasetError(f"harness train/val seeds {sorted(clash)} overlap the test seeds")
+    if seed0 < HARNESS_VAL_SEED0 and seed0 + n_worlds > HARNESS_VAL_SEED0:
+        raise DatasetError(f"harness train seeds {seed0}..{seed0 + n_worlds - 1} run into the "
+                           f"validation seeds ({HARNESS_VAL_SEED0}+)")
     return seeds
 
 
@@ -139,12 +145,14 @@ def harness_calibration_yaml(resolution: str, path: Path, rig_preset: str = "sim
 
 def cached_harness_set(
     path: Path, worlds: Sequence[str], seeds: Sequence[int], poses_per_world: int,
-    resolution: str, log: Callable[[str], None] = print, seed: int = 0,
+    resolution: str, log: Callable[[str], None] = print, seed: int = 0, rig_preset: str = "sim",
 ) -> Path:
-    """Render (once) and cache a harness split as a DepthSet ``.npz`` at ``path``."""
+    """Render (once) and cache a harness split as a DepthSet ``.npz`` at ``path`` (through the
+    ``rig_preset`` rig of fixtures/vehicle/rigs)."""
     if not path.exists():
         t0 = time.perf_counter()
-        ds = render_harness_set(worlds, seeds, poses_per_world, resolution, seed=seed)
+        ds = render_harness_set(worlds, seeds, poses_per_world, resolution, seed=seed,
+                                rig_preset=rig_preset)
         ds.save(path)
         log(f"{path.name}: {len(ds)} images from {len(seeds)} worlds in "
             f"{time.perf_counter() - t0:.1f}s")

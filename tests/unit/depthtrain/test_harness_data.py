@@ -56,3 +56,21 @@ def test_varied_presets_never_include_the_unseen_ones() -> None:
     assert not set(HARNESS_VARIED_WORLDS) & set(HARNESS_UNSEEN_WORLDS)
     assert not {base for base, _ in _VARIANTS.values()} & set(HARNESS_UNSEEN_WORLDS)
     assert all("texture" not in over for _, over in _VARIANTS.values())
+
+
+def test_flight_rig_views_differ_from_the_sim_rigs_and_keep_off_the_validation_seeds(
+        tmp_path: Path) -> None:
+    from depthtrain.harness_data import HARNESS_FLIGHT_SEED0
+
+    seeds = harness_train_seeds(1, HARNESS_FLIGHT_SEED0)
+    sim = render_harness_set(["forest_25"], seeds, 1, "160x120")
+    p = cached_harness_set(tmp_path / "f.npz", ["forest_25"], seeds, 1, "160x120",
+                           log=lambda _m: None, rig_preset="flight")
+    from depthtrain.data import DepthSet
+
+    fl = DepthSet.load(p)
+    assert fl.rgb.shape == sim.rgb.shape == (2, 120, 160, 3)
+    # the same pose through 110 deg cameras instead of 82 deg: other pixels
+    assert not np.array_equal(fl.rgb, sim.rgb)
+    with pytest.raises(DatasetError, match="validation"):
+        harness_train_seeds(HARNESS_VAL_SEED0 - HARNESS_FLIGHT_SEED0 + 1, HARNESS_FLIGHT_SEED0)
