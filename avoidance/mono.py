@@ -8,7 +8,7 @@ imported lazily so the stack runs without torch when it is not asked for.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
@@ -62,9 +62,34 @@ class OracleDepthEstimator:
         return out
 
 
+class _BatchEstimator(Protocol):
+    def estimate_batch(self, images: Sequence[np.ndarray]) -> list[np.ndarray]: ...
+
+
+def _torch_estimator(weights_path: Path | None, threads: int) -> _BatchEstimator:
+    try:
+        import torch
+
+        # the same number of threads everywhere: a different count changes the order of
+        # floating-point reductions, and so the depth and the flight (a Dask worker sets
+        # OMP_NUM_THREADS=1, a local worker does not)
+        torch.set_num_threads(threads)
+    except ImportError:
+        pass
+    try:
+        from avoidance.depthnet.estimator import CnnDepthEstimator
+    except ImportError as exc:  # also covers a missing torch
+        raise MonoDepthError(
+            f"mono=cnn: cannot import avoidance.depthnet.estimator.CnnDepthEstimator ({exc}); "
+            "install the depth network or run with --mono oracle"
+        ) from exc
+    return CnnDepthEstimator(weights_path=weights_path)
+
+
 class CnnMonoDepth:
     """Adapter from ``avoidance.depthnet.estimator.CnnDepthEstimator`` to the interface;
-    ``backend`` ``"onnx"`` runs the network with ONNX Runtime (avoidance/depthnet/onnx_backend.py)."""
+    ``backend`` ``"onnx"`` runs the network with ONNX Runtime (avoidance/depthnet/ort_runtime.py,
+    torch-free once the export is cached; avoidance/depthnet/onnx_backend.py exports)."""
 
     name = "cnn"
 
@@ -79,33 +104,19 @@ class CnnMonoDepth:
             raise MonoDepthError(f"mono.backend: unknown backend '{backend}' (expected torch or onnx)")
         self.backend = backend
         try:
-            import torch
-
-            # the same number of threads everywhere: a different count changes the order of
-            # floating-point reductions, and so the depth and the flight (a Dask worker sets
-            # OMP_NUM_THREADS=1, a local worker does not)
-            torch.set_num_threads(threads)
-        except ImportError:
-            pass
-        try:
-            from avoidance.depthnet.estimator import CnnDepthEstimator  # type: ignore[import-not-found]
-        except ImportError as exc:  # also covers a missing torch
-            raise MonoDepthError(
-                f"mono=cnn: cannot import avoidance.depthnet.estimator.CnnDepthEstimator ({exc}); "
-                "install the depth network or run with --mono oracle"
-            ) from exc
-        try:
             if backend == "onnx":
-                from avoidance.depthnet.onnx_backend import OnnxBackendError, OnnxDepthEstimator
+                # torch-free on a warm cache (avoidance/depthnet/ort_runtime.py): torch is most
+                # of a stack's start-up, and ONNX Runtime has its own fixed thread count
+                from avoidance.depthnet.ort_runtime import OnnxBackendError, OrtDepthEstimator
 
                 try:
-                    self._net: CnnDepthEstimator = OnnxDepthEstimator(
+                    self._net: _BatchEstimator = OrtDepthEstimator(
                         weights_path=weights_path, threads=threads, cache_dir=onnx_cache_dir
                     )
                 except OnnxBackendError as exc:  # no runtime, or no export: not the weights' fault
                     raise MonoDepthError(f"mono=cnn: {exc}") from exc
             else:
-                self._net = CnnDepthEstimator(weights_path=weights_path)
+                self._net = _torch_estimator(weights_path, threads)
         except MonoDepthError:
             raise
         except Exception as exc:  # wrap whatever the network raises while loading

@@ -17,15 +17,12 @@ from typing import Any
 import torch
 
 from avoidance.depthnet.errors import WeightsError
+from avoidance.depthnet.inputs import DEFAULT_WEIGHTS_NAME, default_weights_path
 from avoidance.depthnet.model import DepthNet, DepthNetConfig
 
+__all__ = ["DEFAULT_WEIGHTS_NAME", "FORMAT", "default_weights_path", "load_checkpoint", "save_checkpoint"]
+
 FORMAT = "depthnet-v1"
-DEFAULT_WEIGHTS_NAME = "depthnet_small.pt"
-
-
-def default_weights_path() -> Path:
-    """The shipped weights: ``fixtures/depthnet/depthnet_small.pt`` at the repository root."""
-    return Path(__file__).resolve().parents[2] / "fixtures" / "depthnet" / DEFAULT_WEIGHTS_NAME
 
 
 def save_checkpoint(

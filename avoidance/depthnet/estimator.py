@@ -20,11 +20,10 @@ import torch
 import torch.nn.functional as F
 from numpy.typing import NDArray
 
-from avoidance.depthnet.checkpoint import default_weights_path, load_checkpoint
-from avoidance.depthnet.errors import InputImageError
+from avoidance.depthnet.checkpoint import load_checkpoint
+from avoidance.depthnet.inputs import SUPPORTED_SIZES, check_batch, default_weights_path
 
-SUPPORTED_SIZES: frozenset[tuple[int, int]] = frozenset({(160, 120), (320, 240), (640, 480)})
-"""(width, height) of the rig's three resolution presets."""
+__all__ = ["SUPPORTED_SIZES", "CnnDepthEstimator"]
 
 
 class CnnDepthEstimator:
@@ -54,22 +53,7 @@ class CnnDepthEstimator:
         """RGB H x W x 3 uint8 images (same size, one of 160x120/320x240/640x480) -> depth (m)."""
         if len(images) == 0:
             return []
-        shape = images[0].shape
-        for i, im in enumerate(images):
-            if im.dtype != np.uint8 or im.ndim != 3 or im.shape[2] != 3:
-                raise InputImageError(
-                    f"image {i}: expected H x W x 3 uint8 RGB, got {im.shape} {im.dtype}"
-                )
-            if im.shape != shape:
-                raise InputImageError(
-                    f"image {i}: all images of a batch must share a size, got {im.shape} vs {shape}"
-                )
-        h, w = int(shape[0]), int(shape[1])
-        if (w, h) not in SUPPORTED_SIZES:
-            raise InputImageError(
-                f"unsupported resolution {w}x{h}; expected one of "
-                f"{sorted(SUPPORTED_SIZES)} (width x height)"
-            )
+        w, h = check_batch(images)
         x = torch.from_numpy(np.stack(images)).to(self.device)
         x = x.permute(0, 3, 1, 2).float().div_(255.0)
         run_w, run_h = (w, h) if self.native else self.train_size

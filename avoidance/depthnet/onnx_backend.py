@@ -21,7 +21,6 @@ stack's ``mono.cnn_threads``), no thread spinning; the same input gives the same
 from __future__ import annotations
 
 import copy
-import hashlib
 import io
 import os
 import warnings
@@ -35,25 +34,26 @@ import torch.nn.functional as F
 from numpy.typing import NDArray
 from torch import Tensor, nn
 
-from avoidance.depthnet.errors import DepthNetError
 from avoidance.depthnet.estimator import CnnDepthEstimator
 from avoidance.depthnet.model import DepthNet, PPMHead
+from avoidance.depthnet.ort_runtime import (
+    EXPORT_VERSION,
+    INPUT_NAME,
+    OPSET,
+    OUTPUT_NAME,
+    OnnxBackendError,
+    cache_path_of,
+    default_cache_dir,
+    make_session,
+    ort,
+    weights_sha256,
+)
 
-#: bump when the export changes in a way the cache key does not see
-EXPORT_VERSION = 1
-OPSET = 17
-INPUT_NAME = "rgb01"
-OUTPUT_NAME = "depth_m"
-
-
-class OnnxBackendError(DepthNetError):
-    """ONNX Runtime is missing, or the network could not be exported or loaded."""
-
-
-def default_cache_dir() -> Path:
-    """``$XDG_CACHE_HOME/wide-stereo-hil/depthnet-onnx`` (``~/.cache`` when unset)."""
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "wide-stereo-hil" / "depthnet-onnx"
+__all__ = [
+    "EXPORT_VERSION", "INPUT_NAME", "OPSET", "OUTPUT_NAME", "OnnxBackendError", "OnnxDepthEstimator",
+    "cache_path", "cached_onnx", "default_cache_dir", "export_onnx", "exportable", "make_session",
+    "pool_matrix",
+]
 
 
 def pool_matrix(n: int, s: int) -> Tensor:
@@ -122,12 +122,9 @@ def export_onnx(model: DepthNet, width: int, height: int) -> bytes:
 
 def cache_path(weights_path: Path, width: int, height: int, cache_dir: Path) -> Path:
     """Where the model of these weights at this size is cached; the name carries the weights'
-    sha256 and a key of everything else the export depends on."""
-    wsha = hashlib.sha256(weights_path.read_bytes()).hexdigest()
-    key = hashlib.sha256(
-        f"{wsha} {width}x{height} opset{OPSET} torch{torch.__version__} v{EXPORT_VERSION}".encode()
-    ).hexdigest()
-    return cache_dir / f"depthnet-{wsha[:16]}-{width}x{height}-{key[:12]}.onnx"
+    sha256 and a key of everything else the export depends on
+    (:func:`avoidance.depthnet.ort_runtime.cache_path_of`)."""
+    return cache_path_of(weights_sha256(weights_path), width, height, cache_dir)
 
 
 def cached_onnx(model: DepthNet, weights_path: Path, width: int, height: int, cache_dir: Path) -> Path:
@@ -145,33 +142,6 @@ def cached_onnx(model: DepthNet, weights_path: Path, width: int, height: int, ca
     except OSError as exc:
         raise OnnxBackendError(f"mono.backend=onnx: cannot write the model cache {path}: {exc}") from exc
     return path
-
-
-def _ort() -> Any:
-    try:
-        import onnxruntime
-    except ImportError as exc:
-        raise OnnxBackendError(
-            f"mono.backend=onnx needs onnxruntime ({exc}); install the project's onnx extra: "
-            "pip install -c constraints.txt -e '.[onnx]', or use mono.backend: torch"
-        ) from exc
-    return onnxruntime
-
-
-def make_session(path: Path, threads: int) -> Any:
-    """An ONNX Runtime CPU session: sequential, ``threads`` intra-op threads, no spinning."""
-    ort = _ort()
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = threads
-    so.inter_op_num_threads = 1
-    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-    so.use_deterministic_compute = True
-    so.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    try:
-        return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
-    except Exception as exc:  # onnxruntime raises its own, unrelated exception types
-        raise OnnxBackendError(f"mono.backend=onnx: cannot load {path}: {exc}") from exc
 
 
 class _OrtNetwork:
@@ -207,7 +177,7 @@ class OnnxDepthEstimator(CnnDepthEstimator):
         threads: int = 1,
         cache_dir: Path | None = None,
     ) -> None:
-        _ort()  # fail before the export when onnxruntime is missing
+        ort()  # fail before the export when onnxruntime is missing
         super().__init__(weights_path=weights_path, device="cpu", native=native)
         self.torch_model: DepthNet = self.model
         self.threads = threads

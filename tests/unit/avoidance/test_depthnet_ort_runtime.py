@@ -1,0 +1,94 @@
+"""The torch-free ONNX Runtime path (avoidance/depthnet/ort_runtime.py): byte for byte the
+torch-preprocessed ONNX estimator's depth, torch not imported on a warm cache, a cold cache
+filled (model and sidecar), other sizes through the torch side, and a stale sidecar ignored."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("onnxruntime")
+from avoidance.depthnet import onnx_backend as ob  # noqa: E402
+from avoidance.depthnet import ort_runtime as rt  # noqa: E402
+from avoidance.depthnet.inputs import default_weights_path  # noqa: E402
+
+TINY = default_weights_path().parent / "tiny_test.npz"
+REPO = Path(__file__).resolve().parents[3]
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("ort-cache")
+
+
+@pytest.fixture(scope="module")
+def images() -> list[np.ndarray]:
+    return [np.asarray(im) for im in np.load(TINY)["rgb"]]
+
+
+def test_cold_then_warm_cache_gives_the_onnx_estimators_bytes(cache: Path, images: list[np.ndarray]) -> None:
+    cold = rt.OrtDepthEstimator(threads=1, cache_dir=cache)
+    assert cold.torch_loaded and cold.train_size == (160, 120)  # cold: torch exported
+    wsha = rt.weights_sha256(default_weights_path())
+    assert rt.read_meta(wsha, cache) == (160, 120)
+    assert rt.cache_path_of(wsha, 160, 120, cache).is_file()
+    warm = rt.OrtDepthEstimator(threads=1, cache_dir=cache)
+    assert not warm.torch_loaded
+    ref = ob.OnnxDepthEstimator(threads=1, cache_dir=cache)
+    small = [im for im in images if im.shape[:2] == (120, 160)]
+    assert len(small) >= 2
+    for i in range(0, len(small) - 1, 2):
+        pair = small[i:i + 2]
+        want = ref.estimate_batch(pair)
+        for got in (warm.estimate_batch(pair), cold.estimate_batch(pair)):
+            assert all(g.dtype == np.float32 and np.array_equal(g, w) for g, w in zip(got, want, strict=True))
+    assert not warm.torch_loaded  # the training size never needs torch
+
+
+def test_another_size_goes_through_torch_with_the_same_result(cache: Path, images: list[np.ndarray]) -> None:
+    warm = rt.OrtDepthEstimator(threads=1, cache_dir=cache)
+    big = [np.ascontiguousarray(np.repeat(np.repeat(im, 2, axis=0), 2, axis=1)) for im in images[:2]]
+    got = warm.estimate_batch(big)
+    assert warm.torch_loaded and got[0].shape == (240, 320)
+    want = ob.OnnxDepthEstimator(threads=1, cache_dir=cache).estimate_batch(big)
+    assert all(np.array_equal(g, w) for g, w in zip(got, want, strict=True))
+
+
+def test_a_stale_or_broken_sidecar_is_not_trusted(tmp_path: Path, cache: Path) -> None:
+    wsha = rt.weights_sha256(default_weights_path())
+    other = "0" * 64
+    rt.write_meta(other, tmp_path, (320, 240))
+    bad = rt.meta_path_of(wsha, tmp_path)
+    bad.write_text(json.dumps({"weights_sha256": other, "train_width": 320, "train_height": 240}))
+    assert rt.read_meta(wsha, tmp_path) is None
+    bad.write_text("{not json")
+    assert rt.read_meta(wsha, tmp_path) is None
+
+
+def test_the_stack_on_a_warm_cache_never_imports_torch(cache: Path) -> None:
+    rt.OrtDepthEstimator(threads=1, cache_dir=cache)  # warm it
+    code = (
+        "import sys, numpy as np\n"
+        "from avoidance.config import MonoConfig\n"
+        "from avoidance.mono import make_estimator\n"
+        "import avoidance.app, avoidance.pipeline\n"
+        f"est = make_estimator(MonoConfig(estimator='cnn', backend='onnx', onnx_cache_dir={str(cache)!r}))\n"
+        "d = est.estimate({0: np.zeros((120, 160, 3), np.uint8), 1: np.full((120, 160, 3), 90, np.uint8)}, None)\n"
+        "assert d[0].shape == (120, 160)\n"
+        "print('torch' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "False"
+
+
+def test_unreadable_weights_are_named(tmp_path: Path) -> None:
+    from avoidance.depthnet.errors import WeightsError
+
+    with pytest.raises(WeightsError, match="nope.pt"):
+        rt.OrtDepthEstimator(weights_path=tmp_path / "nope.pt", threads=1, cache_dir=tmp_path)
