@@ -128,6 +128,14 @@ def make_session(path: Path, threads: int) -> Any:
         raise OnnxBackendError(f"mono.backend=onnx: cannot load {path}: {exc}") from exc
 
 
+def to_network_input(images: Sequence[NDArray[np.uint8]]) -> NDArray[np.float32]:
+    """N x 3 x H x W float32 in [0, 1] of RGB H x W x 3 uint8 images: what the torch estimator
+    computes (``permute(0, 3, 1, 2).float().div_(255.0)``), byte for byte."""
+    x = np.stack(images).transpose(0, 3, 1, 2).astype(np.float32)
+    x /= np.float32(255.0)
+    return np.ascontiguousarray(x)
+
+
 class OrtDepthEstimator:
     """The depth network run by ONNX Runtime, torch-free at the training size on a warm cache;
     anything else goes through :class:`avoidance.depthnet.onnx_backend.OnnxDepthEstimator`
@@ -191,9 +199,7 @@ class OrtDepthEstimator:
         w, h = check_batch(images)
         if self.native or (w, h) != self.train_size:
             return list(self._torch_side().estimate_batch(images))
-        x = np.stack(images).transpose(0, 3, 1, 2).astype(np.float32)
-        x /= np.float32(255.0)
-        out = self._session.run([OUTPUT_NAME], {INPUT_NAME: np.ascontiguousarray(x)})[0]
+        out = self._session.run([OUTPUT_NAME], {INPUT_NAME: to_network_input(images)})[0]
         return [np.ascontiguousarray(o[0], dtype=np.float32) for o in out]
 
     def estimate(

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 pytest.importorskip("onnxruntime")
 from avoidance.depthnet import onnx_backend as ob  # noqa: E402
@@ -92,3 +94,16 @@ def test_unreadable_weights_are_named(tmp_path: Path) -> None:
 
     with pytest.raises(WeightsError, match="nope.pt"):
         rt.OrtDepthEstimator(weights_path=tmp_path / "nope.pt", threads=1, cache_dir=tmp_path)
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(1, 3), h=st.integers(1, 9), w=st.integers(1, 9), data=st.data())
+def test_numpy_input_is_torchs_byte_for_byte(n: int, h: int, w: int, data: st.DataObject) -> None:
+    import torch
+
+    raw = data.draw(st.binary(min_size=n * h * w * 3, max_size=n * h * w * 3))
+    ims = list(np.frombuffer(raw, dtype=np.uint8).reshape(n, h, w, 3))
+    want = torch.from_numpy(np.stack(ims)).permute(0, 3, 1, 2).float().div_(255.0).numpy()
+    got = rt.to_network_input(ims)
+    assert got.dtype == np.float32 and got.flags.c_contiguous
+    assert np.array_equal(got.view(np.uint32), np.ascontiguousarray(want).view(np.uint32))
