@@ -154,7 +154,9 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--harness-worlds", type=int, default=240, help="harness training worlds")
     t.add_argument("--harness-poses", type=int, default=5, help="captures per harness world")
     t.add_argument("--harness-flight-worlds", type=int, default=0,
-                   help="add N harness worlds seen through the paper's flight rig (110 deg x 2)")
+                   help="add N harness worlds seen through the paper's flight rig (110 deg x 2); "
+                        "measured: two focal lengths in one set cost the sim rig's metric scale "
+                        "(validation delta1 0.835 -> 0.40-0.74; docs/stack.md, seventh session)")
     t.add_argument("--procedural-fraction", type=float, default=0.5)
     t.set_defaults(func=cmd_train)
     e = sub.add_parser("eval", help="Table II on the test sets -> docs/depth.md")
