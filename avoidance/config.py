@@ -40,7 +40,7 @@ class MonoConfig(_Strict):
     backend: Literal["torch", "onnx"] = Field(
         default="torch",
         description=(
-            "what runs the CNN: torch, or ONNX Runtime (the project's onnx extra; the network is "
+            "what runs the CNN: torch, or ONNX Runtime (the flying config's; the network is "
             "exported from the weights at start and cached; same pre/post-processing, float32)"
         ),
     )

@@ -102,7 +102,7 @@ def export_onnx(model: DepthNet, width: int, height: int) -> bytes:
     except ImportError as exc:
         raise OnnxBackendError(
             f"mono.backend=onnx: exporting the network needs the 'onnx' package ({exc}); "
-            "install the project's onnx extra: pip install -c constraints.txt -e '.[onnx]'"
+            "install the project's dependencies: pip install -c constraints.txt -e ."
         ) from exc
     m = exportable(model, width, height)
     buf = io.BytesIO()

@@ -106,8 +106,8 @@ def ort() -> Any:
         import onnxruntime
     except ImportError as exc:
         raise OnnxBackendError(
-            f"mono.backend=onnx needs onnxruntime ({exc}); install the project's onnx extra: "
-            "pip install -c constraints.txt -e '.[onnx]', or use mono.backend: torch"
+            f"mono.backend=onnx needs onnxruntime ({exc}); install the project's dependencies: "
+            "pip install -c constraints.txt -e ., or use mono.backend: torch"
         ) from exc
     return onnxruntime
 

@@ -145,7 +145,7 @@ def test_without_onnxruntime_the_error_says_what_to_install(
     monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
     monkeypatch.setitem(sys.modules, "onnxruntime", None)  # import fails
-    with pytest.raises(MonoDepthError, match=r"needs onnxruntime.*\.\[onnx\]") as e:
+    with pytest.raises(MonoDepthError, match=r"needs onnxruntime.*pip install -c constraints.txt -e \.") as e:
         CnnMonoDepth(threads=1, backend="onnx", onnx_cache_dir=tmp_path)
     assert "weights" not in str(e.value)  # not blamed on the weights
     assert not any(tmp_path.iterdir()), "nothing exported when the runtime is missing"
@@ -156,9 +156,11 @@ def test_the_stack_command_line_picks_the_backend() -> None:
     from avoidance.config import load_config
 
     base = load_config()
-    assert base.mono.backend == "torch"  # the shipped config keeps torch
+    assert base.mono.backend == "onnx"  # the flying config runs ONNX Runtime
     args = build_parser().parse_args(["--goal", "5,0", "--cnn-backend", "onnx"])
     assert apply_overrides(base, args).mono.backend == "onnx"
-    assert apply_overrides(base, build_parser().parse_args(["--goal", "5,0"])).mono.backend == "torch"
+    assert apply_overrides(base, build_parser().parse_args(["--goal", "5,0"])).mono.backend == "onnx"
+    args = build_parser().parse_args(["--goal", "5,0", "--cnn-backend", "torch"])
+    assert apply_overrides(base, args).mono.backend == "torch"
     with pytest.raises(SystemExit):
         build_parser().parse_args(["--goal", "5,0", "--cnn-backend", "tflite"])
