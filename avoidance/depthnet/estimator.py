@@ -12,7 +12,7 @@ the network at the input resolution instead.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -21,12 +21,17 @@ import torch.nn.functional as F
 from numpy.typing import NDArray
 
 from avoidance.depthnet.checkpoint import load_checkpoint
-from avoidance.depthnet.inputs import SUPPORTED_SIZES, check_batch, default_weights_path
+from avoidance.depthnet.inputs import (
+    SUPPORTED_SIZES,
+    BatchDepthEstimator,
+    check_batch,
+    default_weights_path,
+)
 
 __all__ = ["SUPPORTED_SIZES", "CnnDepthEstimator"]
 
 
-class CnnDepthEstimator:
+class CnnDepthEstimator(BatchDepthEstimator):
     """Monocular depth from RGB with the paper's network (float32 metres out, up to scale)."""
 
     name = "cnn"
@@ -68,12 +73,3 @@ class CnnDepthEstimator:
                 d = F.interpolate(d, size=(h, w), mode="bilinear", align_corners=False)
         out = d[:, 0].float().cpu().numpy()
         return [np.ascontiguousarray(o, dtype=np.float32) for o in out]
-
-    def estimate(
-        self,
-        rgb: Mapping[int, NDArray[np.uint8]],
-        depth: Mapping[int, NDArray[np.float32]] | None = None,
-    ) -> dict[int, NDArray[np.float32]]:
-        """The stack's MonoDepthEstimator shape: camera id -> depth; ``depth`` is ignored."""
-        ids = sorted(rgb)
-        return dict(zip(ids, self.estimate_batch([rgb[i] for i in ids]), strict=True))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -41,3 +41,20 @@ def check_batch(images: Sequence[NDArray[np.uint8]]) -> tuple[int, int]:
             f"{sorted(SUPPORTED_SIZES)} (width x height)"
         )
     return w, h
+
+
+class BatchDepthEstimator:
+    """The stack's MonoDepthEstimator shape over ``estimate_batch`` (both rig images in one
+    batch): camera id -> depth; a subclass gives ``estimate_batch``."""
+
+    def estimate_batch(self, images: Sequence[NDArray[np.uint8]]) -> list[NDArray[np.float32]]:
+        raise NotImplementedError
+
+    def estimate(
+        self,
+        rgb: Mapping[int, NDArray[np.uint8]],
+        depth: Mapping[int, NDArray[np.float32]] | None = None,
+    ) -> dict[int, NDArray[np.float32]]:
+        """Camera id -> depth (m) of each image; ``depth`` is ignored."""
+        ids = sorted(rgb)
+        return dict(zip(ids, self.estimate_batch([rgb[i] for i in ids]), strict=True))

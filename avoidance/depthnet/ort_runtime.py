@@ -22,7 +22,7 @@ import hashlib
 import importlib.metadata
 import json
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from avoidance.depthnet.errors import DepthNetError
-from avoidance.depthnet.inputs import check_batch, default_weights_path
+from avoidance.depthnet.inputs import BatchDepthEstimator, check_batch, default_weights_path
 
 #: bump when the export changes in a way the cache key does not see
 EXPORT_VERSION = 1
@@ -136,7 +136,7 @@ def to_network_input(images: Sequence[NDArray[np.uint8]]) -> NDArray[np.float32]
     return np.ascontiguousarray(x)
 
 
-class OrtDepthEstimator:
+class OrtDepthEstimator(BatchDepthEstimator):
     """The depth network run by ONNX Runtime, torch-free at the training size on a warm cache;
     anything else goes through :class:`avoidance.depthnet.onnx_backend.OnnxDepthEstimator`
     (made on first need)."""
@@ -201,12 +201,3 @@ class OrtDepthEstimator:
             return list(self._torch_side().estimate_batch(images))
         out = self._session.run([OUTPUT_NAME], {INPUT_NAME: to_network_input(images)})[0]
         return [np.ascontiguousarray(o[0], dtype=np.float32) for o in out]
-
-    def estimate(
-        self,
-        rgb: Mapping[int, NDArray[np.uint8]],
-        depth: Mapping[int, NDArray[np.float32]] | None = None,
-    ) -> dict[int, NDArray[np.float32]]:
-        """The stack's MonoDepthEstimator shape: camera id -> depth; ``depth`` is ignored."""
-        ids = sorted(rgb)
-        return dict(zip(ids, self.estimate_batch([rgb[i] for i in ids]), strict=True))
