@@ -193,6 +193,7 @@ class Simulation:
         self._clear_period = period_ns(col.clearance_rate_hz, self.physics_dt_ns, "collision.clearance") \
             if col.clearance_rate_hz else 0
         self.min_clearance_seen_m = math.inf
+        self._clearance_at: tuple[int, float] | None = None  # (tick, min_clearance_m) of the last query
 
         ss = np.random.SeedSequence(self.seed).spawn(3)
         self.imu = Imu(self, self.config.imu, np.random.default_rng(ss[0]))
@@ -280,6 +281,7 @@ class Simulation:
         self._read_state()
         self._prev_vel = self._vel.copy()
         self._accel = np.zeros(3)
+        self._clearance_at = None  # the pose changed without a tick
 
     # ---- collisions and clearance -------------------------------------------------------------
     def _collect_contacts(self) -> None:
@@ -319,7 +321,17 @@ class Simulation:
         return len(self._contacts)
 
     def min_clearance_m(self) -> float:
-        """Distance from the vehicle's collision shape to the nearest obstacle now (m; 0 or less in contact)."""
+        """Distance from the vehicle's collision shape to the nearest obstacle now (m; 0 or less in contact).
+
+        Computed once per tick: the clearance tracking in :meth:`step` and a caller's record at the
+        same tick (the runner records it at 50 Hz, on the same ticks) share one query."""
+        if self._clearance_at is not None and self._clearance_at[0] == self.tick:
+            return self._clearance_at[1]
+        c = self._min_clearance_now()
+        self._clearance_at = (self.tick, c)
+        return c
+
+    def _min_clearance_now(self) -> float:
         shapes = self._shapes
         if self._moving:
             cap_c = shapes.cap_c.copy()
