@@ -164,10 +164,23 @@ def points_from_depth(
 
 def free_distance(points_fr: F64, headings_rad: F64, radius_m: float, block_k: int, cap_m: float) -> F64:
     """Free travel (m) of a disc of ``radius_m`` along each heading before it touches the
-    ``block_k``-th point; ``cap_m`` when fewer points are in the way."""
+    ``block_k``-th point; ``cap_m`` when fewer points are in the way.
+
+    Points farther than ``cap_m + 2·radius_m`` are dropped first: a disc touches such a point
+    only after travelling more than ``cap_m`` (it hits at ``along − sqrt(r² − lat²) > along − r``
+    with ``along > sqrt(|p|² − r²) ≥ cap_m + r``), so they can only be among the ``block_k``
+    nearest when the answer is ``cap_m`` anyway. The result is the same, bit for bit
+    (tests/property/test_corridor_properties.py); the work is the near points' only."""
     th = np.asarray(headings_rad, dtype=np.float64).reshape(1, -1)
     if points_fr.size == 0:
         return np.full(th.shape[1], cap_m)
+    k = min(block_k, points_fr.shape[0])
+    reach = cap_m + 2.0 * radius_m
+    near = points_fr[:, 0] * points_fr[:, 0] + points_fr[:, 1] * points_fr[:, 1] <= reach * reach * (1.0 + 1e-9)
+    if not near.all():
+        points_fr = points_fr[near]
+        if points_fr.shape[0] < k:  # the k-th nearest is one of the dropped ones: farther than cap_m
+            return np.full(th.shape[1], cap_m)
     x = points_fr[:, :1]
     y = points_fr[:, 1:2]
     c, s = np.cos(th), np.sin(th)
@@ -175,7 +188,6 @@ def free_distance(points_fr: F64, headings_rad: F64, radius_m: float, block_k: i
     lat = -x * s + y * c
     hit = (along > 0.0) & (np.abs(lat) < radius_m)
     d = np.where(hit, along - np.sqrt(np.maximum(0.0, radius_m * radius_m - lat * lat)), np.inf)
-    k = min(block_k, d.shape[0])
     kth = np.partition(d, k - 1, axis=0)[k - 1]
     return np.clip(kth, 0.0, cap_m)
 

@@ -262,3 +262,42 @@ def test_brake_from_actual_speed_commands_zero_when_twice_too_fast() -> None:
     assert 0.5 < safe < 2.0
     assert _speed_at(BRAKE, pts, 2.0 * safe + 0.1) == 0.0
     assert _speed_at(CC, pts, 2.0 * safe + 0.1) > 0.5
+
+
+def _free_distance_all_points(points_fr: np.ndarray, headings: np.ndarray, radius_m: float, block_k: int,
+                              cap_m: float) -> np.ndarray:
+    """free_distance as it was before far points were dropped first: every point counts."""
+    th = np.asarray(headings, dtype=np.float64).reshape(1, -1)
+    if points_fr.size == 0:
+        return np.full(th.shape[1], cap_m)
+    x, y = points_fr[:, :1], points_fr[:, 1:2]
+    c, s = np.cos(th), np.sin(th)
+    along, lat = x * c + y * s, -x * s + y * c
+    hit = (along > 0.0) & (np.abs(lat) < radius_m)
+    d = np.where(hit, along - np.sqrt(np.maximum(0.0, radius_m * radius_m - lat * lat)), np.inf)
+    k = min(block_k, d.shape[0])
+    return np.clip(np.partition(d, k - 1, axis=0)[k - 1], 0.0, cap_m)
+
+
+@FAST
+@given(
+    pts=st.lists(st.tuples(st.floats(-25.0, 25.0), st.floats(-25.0, 25.0)), min_size=0, max_size=40),
+    radius=st.floats(0.05, 1.5),
+    block_k=st.integers(1, 4),
+    cap=st.floats(0.5, 12.0),
+    ring=st.floats(0.0, 1.0),
+)
+@example(pts=[(9.6, 0.0), (9.6000001, 0.0), (9.59, 0.0)], radius=0.8, block_k=2, cap=8.0, ring=0.0)
+@example(pts=[(1.0, 0.0), (30.0, 0.0)], radius=0.55, block_k=2, cap=8.0, ring=0.0)
+def test_free_distance_drops_only_points_that_cannot_matter(pts, radius, block_k, cap, ring):
+    """Dropping the points farther than cap + 2r changes nothing, bit for bit, also with points
+    placed right at that distance (``ring`` puts some of them there)."""
+    arr = np.array(pts, dtype=np.float64).reshape(-1, 2)
+    if len(arr) and ring > 0.5:
+        a = np.linspace(-math.pi, math.pi, len(arr), endpoint=False)
+        r = cap + 2.0 * radius + (ring - 0.75) * 1e-6
+        arr = np.concatenate([arr, np.stack([r * np.cos(a), r * np.sin(a)], axis=1)])
+    headings = np.linspace(-1.2, 1.2, 25)
+    got = free_distance(arr, headings, radius, block_k, cap)
+    want = _free_distance_all_points(arr, headings, radius, block_k, cap)
+    assert np.array_equal(got, want)
