@@ -3,17 +3,23 @@
 ``mono.backend: onnx`` used to import torch in every stack process: the estimator it wraps does
 the pre- and post-processing with torch, and the export needs it. Importing torch is most of a
 stack's start-up (about 1.5 s of CPU of about 3 s on this project's 2-core machine; docs/
-benchmarks.md), paid at every flight of a campaign. At the network's training resolution (the
-stack's default: images are run at the checkpoint's ``train_width`` x ``train_height``, 160x120
-for the shipped weights) there is no resize, so the only processing is uint8 -> float32 / 255
-and the layout change, which numpy does bit for bit as torch does (float32 division by an
-exact 255 is correctly rounded either way). :class:`OrtDepthEstimator` does that and calls the
-cached ONNX model; the result equals :class:`avoidance.depthnet.onnx_backend.OnnxDepthEstimator`'s
-byte for byte (tests/unit/avoidance/test_depthnet_ort_runtime.py).
+benchmarks.md), paid at every flight of a campaign. :class:`OrtDepthEstimator` does the
+processing in numpy and calls the cached ONNX model; the result equals
+:class:`avoidance.depthnet.onnx_backend.OnnxDepthEstimator`'s byte for byte
+(tests/unit/avoidance/test_depthnet_ort_runtime.py):
+
+- at the network's training resolution (the checkpoint's ``train_width`` x ``train_height``,
+  160x120 for the shipped weights) there is no resize, so the only processing is uint8 ->
+  float32 / 255 and the layout change, which numpy does bit for bit as torch does (float32
+  division by an exact 255 is correctly rounded either way);
+- at the other supported sizes (320x240, 640x480) the image is resized to the training size
+  and the depth back with :mod:`avoidance.depthnet.resize`, torch's antialiased and plain
+  bilinear CPU kernels replicated in numpy, roundings and fused multiply-adds included
+  (tests/unit/avoidance/test_depthnet_resize.py compares them with the installed torch).
 
 Torch is imported only when needed: on a cold cache (to export the model and write the sidecar
-file that carries the checkpoint's training size), and for inputs of another size (the resize
-is torch's, antialiased, as in the torch estimator); both go through ``OnnxDepthEstimator``.
+file that carries the checkpoint's training size), and with ``native=True`` (the network run at
+the input size, one export per size); both go through ``OnnxDepthEstimator``.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import hashlib
 import importlib.metadata
 import json
 import os
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -31,6 +38,7 @@ from numpy.typing import NDArray
 
 from avoidance.depthnet.errors import DepthNetError
 from avoidance.depthnet.inputs import BatchDepthEstimator, check_batch, default_weights_path
+from avoidance.depthnet.resize import Scratch, resize_images, upsample_bilinear
 
 #: bump when the export changes in a way the cache key does not see
 EXPORT_VERSION = 1
@@ -128,18 +136,26 @@ def make_session(path: Path, threads: int) -> Any:
         raise OnnxBackendError(f"mono.backend=onnx: cannot load {path}: {exc}") from exc
 
 
-def to_network_input(images: Sequence[NDArray[np.uint8]]) -> NDArray[np.float32]:
+def to_network_input(
+    images: Sequence[NDArray[np.uint8]], size: tuple[int, int] | None = None,
+    scratch: Scratch | None = None,
+) -> NDArray[np.float32]:
     """N x 3 x H x W float32 in [0, 1] of RGB H x W x 3 uint8 images: what the torch estimator
-    computes (``permute(0, 3, 1, 2).float().div_(255.0)``), byte for byte."""
-    x = np.stack(images).transpose(0, 3, 1, 2).astype(np.float32)
+    computes (``permute(0, 3, 1, 2).float().div_(255.0)``, then for another ``size`` (width,
+    height) its antialiased bilinear resize), byte for byte. A resized result may be one of
+    ``scratch``'s arrays (valid until its next use)."""
+    stacked = np.stack(images)
+    if size is not None and (stacked.shape[2], stacked.shape[1]) != size:
+        return resize_images(stacked, *size, scratch=scratch)
+    x = stacked.transpose(0, 3, 1, 2).astype(np.float32)
     x /= np.float32(255.0)
     return np.ascontiguousarray(x)
 
 
 class OrtDepthEstimator(BatchDepthEstimator):
-    """The depth network run by ONNX Runtime, torch-free at the training size on a warm cache;
-    anything else goes through :class:`avoidance.depthnet.onnx_backend.OnnxDepthEstimator`
-    (made on first need)."""
+    """The depth network run by ONNX Runtime, torch-free on a warm cache at every supported
+    size; a cold cache and ``native=True`` go through
+    :class:`avoidance.depthnet.onnx_backend.OnnxDepthEstimator` (made on first need)."""
 
     name = "cnn"
     backend = "onnx"
@@ -158,6 +174,8 @@ class OrtDepthEstimator(BatchDepthEstimator):
         self.cache_dir = cache_dir if cache_dir is not None else default_cache_dir()
         self._slow: Any = None
         self._session: Any = None
+        self._scratch = Scratch()  # the resizes' work arrays, reused frame after frame
+        self._lock = threading.Lock()  # ... so one batch at a time
         try:
             wsha = weights_sha256(self.weights_path)
         except OSError as exc:
@@ -178,7 +196,7 @@ class OrtDepthEstimator(BatchDepthEstimator):
 
     @property
     def torch_loaded(self) -> bool:
-        """Whether this estimator has needed torch (a cold cache, or an input of another size)."""
+        """Whether this estimator has needed torch (a cold cache, or ``native=True``)."""
         return self._slow is not None
 
     def _torch_side(self) -> Any:
@@ -197,7 +215,12 @@ class OrtDepthEstimator(BatchDepthEstimator):
         if len(images) == 0:
             return []
         w, h = check_batch(images)
-        if self.native or (w, h) != self.train_size:
+        if self.native:
             return list(self._torch_side().estimate_batch(images))
-        out = self._session.run([OUTPUT_NAME], {INPUT_NAME: to_network_input(images)})[0]
-        return [np.ascontiguousarray(o[0], dtype=np.float32) for o in out]
+        with self._lock:
+            x = to_network_input(images, self.train_size, scratch=self._scratch)
+            out = self._session.run([OUTPUT_NAME], {INPUT_NAME: x})[0]
+            d = np.asarray(out, dtype=np.float32)[:, 0]
+            if (w, h) != self.train_size:
+                d = upsample_bilinear(d, h, w, scratch=self._scratch)
+        return [np.ascontiguousarray(o, dtype=np.float32) for o in d]

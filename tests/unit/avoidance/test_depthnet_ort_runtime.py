@@ -1,6 +1,7 @@
 """The torch-free ONNX Runtime path (avoidance/depthnet/ort_runtime.py): byte for byte the
-torch-preprocessed ONNX estimator's depth, torch not imported on a warm cache, a cold cache
-filled (model and sidecar), other sizes through the torch side, and a stale sidecar ignored."""
+torch-preprocessed ONNX estimator's depth at every supported size (the resizes are numpy's,
+avoidance/depthnet/resize.py), torch not imported on a warm cache, a cold cache filled (model
+and sidecar), ``native=True`` through the torch side, and a stale sidecar ignored."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -52,13 +54,39 @@ def test_cold_then_warm_cache_gives_the_onnx_estimators_bytes(cache: Path, image
     assert not warm.torch_loaded  # the training size never needs torch
 
 
-def test_another_size_goes_through_torch_with_the_same_result(cache: Path, images: list[np.ndarray]) -> None:
+def _bigger(images: list[np.ndarray], w: int, h: int) -> list[np.ndarray]:
+    return [cv2.resize(im, (w, h), interpolation=cv2.INTER_CUBIC) for im in images]
+
+
+@pytest.mark.parametrize("size", [(320, 240), (640, 480)])
+def test_other_sizes_are_torch_free_with_the_same_bytes(
+    cache: Path, images: list[np.ndarray], size: tuple[int, int]
+) -> None:
     warm = rt.OrtDepthEstimator(threads=1, cache_dir=cache)
-    big = [np.ascontiguousarray(np.repeat(np.repeat(im, 2, axis=0), 2, axis=1)) for im in images[:2]]
-    got = warm.estimate_batch(big)
-    assert warm.torch_loaded and got[0].shape == (240, 320)
-    want = ob.OnnxDepthEstimator(threads=1, cache_dir=cache).estimate_batch(big)
-    assert all(np.array_equal(g, w) for g, w in zip(got, want, strict=True))
+    ref = ob.OnnxDepthEstimator(threads=1, cache_dir=cache)  # torch's resizes around the same model
+    rng = np.random.default_rng(size[0])
+    batches = [_bigger(images[i:i + 2], *size) for i in range(0, len(images) - 1, 2)]
+    batches += [[rng.integers(0, 256, (size[1], size[0], 3), dtype=np.uint8)] for _ in range(2)]
+    batches += [_bigger(images[:1], *size)]  # a batch of one
+    for batch in batches:
+        want = ref.estimate_batch(batch)
+        got = warm.estimate_batch(batch)
+        assert [g.shape for g in got] == [(size[1], size[0])] * len(batch)
+        for g, w in zip(got, want, strict=True):
+            assert g.dtype == np.float32 and g.flags.c_contiguous
+            assert np.array_equal(g.view(np.uint32), w.view(np.uint32))
+    assert not warm.torch_loaded  # the resizes are numpy's now
+    # the same size again (its work arrays reused) and another in between: the same bytes
+    first = warm.estimate_batch(batches[0])
+    warm.estimate_batch(images[:2])
+    again = warm.estimate_batch(batches[0])
+    assert all(np.array_equal(a, b) for a, b in zip(first, again, strict=True))
+    assert not any(np.shares_memory(a, b) for a, b in zip(first, again, strict=True))
+
+
+def test_native_still_goes_through_torch(cache: Path) -> None:
+    est = rt.OrtDepthEstimator(native=True, threads=1, cache_dir=cache)
+    assert est.torch_loaded
 
 
 def test_a_stale_or_broken_sidecar_is_not_trusted(tmp_path: Path, cache: Path) -> None:
@@ -72,16 +100,18 @@ def test_a_stale_or_broken_sidecar_is_not_trusted(tmp_path: Path, cache: Path) -
     assert rt.read_meta(wsha, tmp_path) is None
 
 
-def test_the_stack_on_a_warm_cache_never_imports_torch(cache: Path) -> None:
+@pytest.mark.parametrize("size", [(160, 120), (320, 240), (640, 480)])
+def test_the_stack_on_a_warm_cache_never_imports_torch(cache: Path, size: tuple[int, int]) -> None:
     rt.OrtDepthEstimator(threads=1, cache_dir=cache)  # warm it
+    w, h = size
     code = (
         "import sys, numpy as np\n"
         "from avoidance.config import MonoConfig\n"
         "from avoidance.mono import make_estimator\n"
         "import avoidance.app, avoidance.pipeline\n"
         f"est = make_estimator(MonoConfig(estimator='cnn', backend='onnx', onnx_cache_dir={str(cache)!r}))\n"
-        "d = est.estimate({0: np.zeros((120, 160, 3), np.uint8), 1: np.full((120, 160, 3), 90, np.uint8)}, None)\n"
-        "assert d[0].shape == (120, 160)\n"
+        f"d = est.estimate({{0: np.zeros(({h}, {w}, 3), np.uint8), 1: np.full(({h}, {w}, 3), 90, np.uint8)}}, None)\n"
+        f"assert d[0].shape == ({h}, {w})\n"
         "print('torch' in sys.modules)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
