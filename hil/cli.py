@@ -42,6 +42,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         quiet=args.quiet,
         rig=args.rig,
         vehicle=args.vehicle,
+        render=args.render,
     )
 
 
@@ -130,6 +131,11 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--duration", type=float, default=None, help="override the scenario's duration (s)")
     fly.add_argument("--no-images", action="store_true", help="do not record camera images in the bag")
     fly.add_argument("--quiet", action="store_true")
+    fly.add_argument("--render", choices=["auto", "serial", "parallel"], default="auto",
+                     help="lockstep: render the cameras in the harness process (serial), or in a second "
+                          "process while the harness steps the physics on (parallel: the same flight, faster "
+                          "where rendering is most of the work); auto (default): parallel on 2 or more cores "
+                          "when the cameras are 320x240 or larger")
     add_rig_vehicle_args(fly)
     fly.set_defaults(func=_cmd_fly)
 

@@ -3,12 +3,27 @@
 from __future__ import annotations
 
 import json
+import os
 import shlex
 from pathlib import Path
 
 from hil.checks import judge
 from hil.runner import FlightOptions, fly
-from hil.scenario import DEFAULT_SCENARIO, load_scenario, with_rig_vehicle
+from hil.scenario import DEFAULT_SCENARIO, Scenario, load_scenario, with_rig_vehicle
+
+#: ``render: auto`` renders in a second process from this many pixels per camera: below it the
+#: stack's work per frame is the larger and a third process only competes with it for the
+#: cores (docs/benchmarks.md, "Rendering beside the physics")
+PARALLEL_RENDER_MIN_PIXELS = 320 * 240
+
+
+def parallel_render_wanted(render: str, sc: Scenario) -> bool:
+    """``--render``: serial, parallel, or auto (parallel on 2+ cores for 320x240 or larger)."""
+    if render not in ("auto", "serial", "parallel"):
+        raise ValueError(f"render must be auto, serial or parallel, got {render!r}")
+    if render != "auto":
+        return render == "parallel"
+    return (os.cpu_count() or 1) >= 2 and sc.rig.width * sc.rig.height >= PARALLEL_RENDER_MIN_PIXELS
 
 
 def run_flight_job(
@@ -25,6 +40,7 @@ def run_flight_job(
     quiet: bool = False,
     rig: str | None = None,
     vehicle: str | None = None,
+    render: str = "serial",
 ) -> int:
     sc = with_rig_vehicle(load_scenario(scenario or DEFAULT_SCENARIO), rig, vehicle)
     eff_seed = sc.seed if seed is None else seed
@@ -38,6 +54,7 @@ def run_flight_job(
         speed=speed,
         duration_s=duration_s,
         record_images=images,
+        parallel_render=parallel_render_wanted(render, sc),
     )
     if quiet:
         result = fly(sc, opts)

@@ -128,9 +128,16 @@ class UdpLink:
             return
         self._send_now(buf)
 
-    def release(self) -> None:
-        """Send every datagram queued while ``hold`` was set, in order."""
-        held, self._held = self._held, []
+    @property
+    def held_count(self) -> int:
+        """Datagrams queued while ``hold`` is set, not sent yet."""
+        return len(self._held)
+
+    def release(self, upto: int | None = None) -> None:
+        """Send every datagram queued while ``hold`` was set (the first ``upto`` of them when
+        given: those queued before a point in time), in order."""
+        n = len(self._held) if upto is None else max(0, min(int(upto), len(self._held)))
+        held, self._held = self._held[:n], self._held[n:]
         for buf in held:
             self._send_now(buf)
 

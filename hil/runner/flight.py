@@ -4,7 +4,11 @@ Lockstep (docs/interfaces.md): frame k is captured at ``t_k``; sim time never pa
 ``t_k + latency`` until the stack has acked frame k (and, when it says *answered*, its setpoint
 has arrived). Messages from the stack are applied only at those gates, at the gate's sim time,
 so the trajectory is a function of the seed alone. Frame k+1 is rendered *before* the runner
-waits for the ack of frame k, so rendering overlaps the stack's work.
+waits for the ack of frame k, so rendering overlaps the stack's work. With a render worker
+(``FlightOptions.parallel_render``, hil/runner/render_worker.py) frame k+1 is rendered in a
+second process while the physics steps on, and sent as soon as it is there with the telemetry
+held up to the tick its send came due at: the same flight, with the rendering off the harness's
+critical path.
 
 The only wall-clock limits of the whole product live here: the stack's start-up and a
 per-frame watchdog that catches a hung stack.
@@ -38,6 +42,7 @@ from hil.errors import (
 from hil.faults import CAMERA_UNITS, STACK_HANG, STACK_KILL, UNIT_AVOIDANCE, CameraFaultInjector
 from hil.frames_server import CAM_LEFT, CAM_RIGHT, ENC_DEPTH32F, ENC_RGB8, FrameServer, Image
 from hil.process import ManagedProcess
+from hil.runner.render_worker import RenderWorker, RenderWorkerError
 from hil.runner.stack_link import named_value, stack_argv, wait_for_setpoint
 from hil.scenario import Scenario
 from vehicle import frames
@@ -76,6 +81,10 @@ class FlightOptions:
     end_after_goal_s: float | None = None
     progress: Callable[[float], None] | None = None
     extra_stack_args: list[str] = field(default_factory=list)
+    #: lockstep: render each frame set in a second process while this one steps the physics on
+    #: (hil/runner/render_worker.py): the same flight, byte for byte; worth it when a core is
+    #: free for it (one flight at a time), not when concurrent flights already fill the cores.
+    parallel_render: bool = False
 
 
 @dataclass
@@ -203,11 +212,24 @@ class _LoopState:
     lockstep: bool
     seq: int = 0
     tick: int = 0
-    ready: deque[tuple[int, int, list[Image]]] = field(default_factory=deque)  # rendered, not sent
+    ready: deque[tuple[int, int, list[Image]] | _WorkerFrame] = field(default_factory=deque)  # rendered, not sent
     outstanding: deque[tuple[int, int, int]] = field(default_factory=deque)  # (seq, capture_ns, gate_ns)
     landed_since: int | None = None
     stack_gone_at: int | None = None
     was_armed: bool = False
+    worker_frame: _WorkerFrame | None = None  # requested from the render worker, not collected
+    due: _WorkerFrame | None = None  # its send is due (lockstep), waiting for the worker's images
+
+
+@dataclass
+class _WorkerFrame:
+    """A frame set the render worker renders: delivered images once collected, and the number
+    of telemetry datagrams held when its send came due."""
+
+    seq: int
+    capture_ns: int
+    imgs: list[Image] | None = None
+    mark: int = 0
 
 
 class Flight:
@@ -235,12 +257,18 @@ class Flight:
         self._setpoint_ms_seen: set[int] = set()
         self._ap_events_seen = 0
         self._recorder: FlightRecorder | None = None
+        self._render_worker: RenderWorker | None = None
         sc = scenario
         with contextlib.ExitStack() as undo:  # releases what was opened if a later step fails
             try:
                 self.world = generate_world(world_spec(sc.world), seed=self.seed)
                 sim_config = SimConfig.model_validate({"quad": sc.quad, "rig": sc.rig.sim_config()})
                 self.sim = undo.enter_context(Simulation(sim_config, self.world, seed=self.seed))
+                if options.parallel_render and sc.mode == "lockstep" and not options.realtime:
+                    # it builds its scene while the stack starts
+                    self._render_worker = RenderWorker.start(sim_config, self.world, self.seed,
+                                                             log_path=self.out / "render_worker.log")
+                    undo.callback(self._close_render_worker)
                 self.stack_port = free_udp_port()
                 self.ap = Autopilot(
                     self.sim,
@@ -354,8 +382,31 @@ class Flight:
             link.hold = held
         self._handle_stack_messages(msgs)
 
-    def _render_frame_set(self, seq: int) -> list[Image]:
-        frame = self.sim.rig.render(self.sim)
+    def _close_render_worker(self) -> None:
+        if self._render_worker is not None:
+            self._render_worker.close()
+            self._render_worker = None
+
+    def _drop_render_worker(self, exc: RenderWorkerError, st: _LoopState | None = None) -> None:
+        """The worker failed: say so, and render in the harness from now on. A frame set it was
+        rendering is lost (the vehicle has moved on since its capture)."""
+        lost = st is not None and st.worker_frame is not None
+        self._event(self.sim.time_ns, "render_worker",
+                    f"{exc}; rendering in the harness from now on"
+                    + ("; the frame set it was rendering is lost" if lost else ""))
+        self._close_render_worker()
+        if st is not None and st.worker_frame is not None:
+            wf, st.worker_frame = st.worker_frame, None
+            self.tally.frames_dropped += 1
+            if st.ready and st.ready[0] is wf:
+                st.ready.popleft()
+            if st.due is wf:
+                st.due = None
+                st.outstanding = deque(o for o in st.outstanding if o[0] != wf.seq)
+
+    def _deliver(self, seq: int, capture_ns: int, frame: Any) -> list[Image]:
+        """A rendered frame set (a StereoFrame) as the images sent for capture ``capture_ns``:
+        the scenario's camera faults applied, recorded."""
         want_depth = self.mono == "oracle"
         imgs = [Image(CAM_LEFT, ENC_RGB8, frame.left.rgb), Image(CAM_RIGHT, ENC_RGB8, frame.right.rgb)]
         if want_depth:
@@ -363,11 +414,11 @@ class Flight:
                 Image(CAM_LEFT, ENC_DEPTH32F, frame.left.depth),
                 Image(CAM_RIGHT, ENC_DEPTH32F, frame.right.depth),
             ]
-        delivered = self.faults.apply(self.sim.time_ns, imgs)
+        delivered = self.faults.apply(capture_ns, imgs)
         if self._recorder is not None:
             got = {(i.camera_id, i.encoding): i.data for i in delivered}
             self._recorder.add_images(
-                self.sim.time_ns,
+                capture_ns,
                 seq,
                 left_rgb=got.get((CAM_LEFT, ENC_RGB8)),
                 right_rgb=got.get((CAM_RIGHT, ENC_RGB8)),
@@ -375,6 +426,44 @@ class Flight:
                 right_depth=got.get((CAM_RIGHT, ENC_DEPTH32F)) if self._record_depth else None,
             )
         return delivered
+
+    def _render_frame_set(self, seq: int) -> list[Image]:
+        return self._deliver(seq, self.sim.time_ns, self.sim.rig.render(self.sim))
+
+    def _collect(self, st: _LoopState, block: bool) -> bool:
+        """The worker's frame set, once it has rendered it (``block``: wait for it): delivered
+        as the harness's own render would have been. False when it is not there yet."""
+        from vehicle.rig import CAMERA_IDS, CameraImage, StereoFrame
+
+        wf, worker = st.worker_frame, self._render_worker
+        if wf is None or worker is None:
+            return True
+        if not block and not worker.ready():
+            return False
+        try:
+            l_rgb, l_d, r_rgb, r_d = worker.result()
+        except RenderWorkerError as exc:
+            self._drop_render_worker(exc, st)
+            return True
+        frame = StereoFrame(wf.capture_ns, CameraImage(CAMERA_IDS["left"], wf.capture_ns, l_rgb, l_d),
+                            CameraImage(CAMERA_IDS["right"], wf.capture_ns, r_rgb, r_d))
+        wf.imgs = self._deliver(wf.seq, wf.capture_ns, frame)
+        st.worker_frame = None
+        return True
+
+    def _transmit_due(self, st: _LoopState, block: bool) -> None:
+        """Send the frame set whose send was due (lockstep) once the worker has rendered it,
+        with the autopilot's telemetry up to the tick it was due at, not later."""
+        wf = st.due
+        if wf is None:
+            return
+        if wf.imgs is None and not self._collect(st, block):
+            return
+        if st.due is not wf or wf.imgs is None:  # lost with a failed worker
+            return
+        st.due = None
+        if not self._send(wf.seq, wf.capture_ns, wf.imgs, telemetry_upto=wf.mark):
+            st.outstanding = deque(o for o in st.outstanding if o[0] != wf.seq)
 
     # ---------------------------------------------------------------- main loop
     def run(self) -> FlightResult:
@@ -403,6 +492,11 @@ class Flight:
                 f"{exc} (exit code {self.stack.returncode}; its output: {self.stack.log_path})"
             ) from exc
         self._event(self.sim.time_ns, "stack_ready", "stack connected to the frame server")
+        if self._render_worker is not None:
+            try:
+                self._render_worker.wait_ready()
+            except RenderWorkerError as exc:
+                self._drop_render_worker(exc)
 
     def _loop(self) -> None:
         """Tick the simulation until an end rule holds; each tick: faults on the stack process,
@@ -430,6 +524,7 @@ class Flight:
             st.tick += 1
             self._ground_truth(st)
             if self._ended(st):
+                self._collect(st, block=True)  # the worker's last answer is read before it is closed
                 break
             if self.opt.progress is not None and st.tick % 240 == 0:
                 self.opt.progress(sim.time_ns / st.duration_ns)
@@ -453,8 +548,10 @@ class Flight:
             st.stack_gone_at = t
             self.tally.stack_exit_code = self.stack.returncode
             self._event(t, "stack_exit", f"stack is gone (exit code {self.tally.stack_exit_code})")
+            self._collect(st, block=True)  # the worker's answer is read (and dropped) all the same
             st.outstanding.clear()
             st.ready.clear()
+            st.due = None
         return up
 
     def _capture(self, t: int, st: _LoopState, stack_up: bool) -> None:
@@ -462,27 +559,58 @@ class Flight:
         if t < st.next_capture:
             return
         if stack_up:
+            if self._render_worker is not None and st.lockstep:
+                self._transmit_due(st, block=True)  # the worker renders one frame set at a time
+                self._collect(st, block=True)
             if st.ready:
                 self.tally.frames_dropped += len(st.ready)
                 st.ready.clear()
-            st.ready.append((st.seq, t, self._render_frame_set(st.seq)))
+            if self._render_worker is not None and st.lockstep:
+                wf = _WorkerFrame(st.seq, t)
+                try:
+                    self._render_worker.request(self.sim, depth=self.mono == "oracle")
+                    st.worker_frame = wf
+                    st.ready.append(wf)
+                except RenderWorkerError as exc:
+                    self._drop_render_worker(exc, st)
+            if self._render_worker is None or not st.lockstep:
+                st.ready.append((st.seq, t, self._render_frame_set(st.seq)))
             st.seq += 1
         st.next_capture += self.sc.frame_period_ns
 
     def _exchange_lockstep(self, t: int, st: _LoopState, stack_up: bool) -> None:
-        """Wait at each due gate for the stack's answer, then send the next frame set."""
+        """Wait at each due gate for the stack's answer, then send the next frame set.
+
+        With a render worker, a frame set whose send is due goes out as soon as the worker has
+        rendered it (checked every tick, while the physics steps on), with the telemetry held
+        up to the tick it came due at; its gate waits for it, so the stack sees the same frames
+        and telemetry, answered at the same sim times, as without the worker."""
+        if stack_up:
+            self._transmit_due(st, block=False)
         while stack_up and st.outstanding and st.outstanding[0][2] <= t:
+            self._transmit_due(st, block=True)
+            if not st.outstanding:
+                break
             stack_up = self._gate(st.outstanding.popleft())
         if stack_up and st.ready and not st.outstanding:
-            s, cap, imgs = st.ready.popleft()
-            if self._send(s, cap, imgs):
-                st.outstanding.append((s, cap, cap + self.sc.latency_ns))
+            item = st.ready.popleft()
+            if isinstance(item, _WorkerFrame):
+                item.mark = self.ap.links["offboard"].held_count
+                st.due = item
+                st.outstanding.append((item.seq, item.capture_ns, item.capture_ns + self.sc.latency_ns))
+                self._transmit_due(st, block=False)
+            else:
+                s, cap, imgs = item
+                if self._send(s, cap, imgs):
+                    st.outstanding.append((s, cap, cap + self.sc.latency_ns))
 
     def _exchange_realtime(self, t: int, st: _LoopState, stack_up: bool) -> None:
         """Wall-clock mode: send what is ready, count the acks that came, sleep to the pace."""
         self._service_stack()
         if stack_up and st.ready:
-            s, cap, imgs = st.ready.popleft()
+            item = st.ready.popleft()
+            assert not isinstance(item, _WorkerFrame)  # no render worker in real time
+            s, cap, imgs = item
             self._send(s, cap, imgs)
             while True:
                 try:
@@ -529,10 +657,11 @@ class Flight:
             return True
         return False
 
-    def _send(self, seq: int, capture_ns: int, imgs: list[Image]) -> bool:
-        # The stack learns the autopilot's state up to now, together with the frame, and
-        # nothing newer until the next frame: what it decides cannot depend on wall timing.
-        self.ap.links["offboard"].release()
+    def _send(self, seq: int, capture_ns: int, imgs: list[Image], telemetry_upto: int | None = None) -> bool:
+        # The stack learns the autopilot's state up to now (or up to the tick the send came due
+        # at: ``telemetry_upto`` held datagrams), together with the frame, and nothing newer
+        # until the next frame: what it decides cannot depend on wall timing.
+        self.ap.links["offboard"].release(telemetry_upto)
         try:
             self.server.send_frame_set(seq, capture_ns, imgs)
         except FrameTransportError as exc:
@@ -616,6 +745,7 @@ class Flight:
         (tlog, links) and the simulation; each step runs even if an earlier one raised."""
         with contextlib.ExitStack() as release:
             release.callback(self.sim.close)
+            release.callback(self._close_render_worker)
             release.callback(self.ap.close)
             release.callback(self._drain_autopilot_events)
             release.callback(self.server.close)
