@@ -524,10 +524,12 @@ class Flight:
             st.tick += 1
             self._ground_truth(st)
             if self._ended(st):
-                self._collect(st, block=True)  # the worker's last answer is read before it is closed
                 break
             if self.opt.progress is not None and st.tick % 240 == 0:
                 self.opt.progress(sim.time_ns / st.duration_ns)
+        # a frame set the worker still renders is delivered (recorded) as the harness's own
+        # render would have been at its capture
+        self._collect(st, block=True)
         self.tally.sim_end_ns = sim.time_ns
 
     def _process_faults(self, t: int) -> None:

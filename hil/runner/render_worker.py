@@ -4,7 +4,7 @@ Rendering is most of the harness's work per frame (TinyRenderer: ≈ 7 ms per 16
 ≈ 25 ms per 320x240 camera on this project's 2-core machine; docs/benchmarks.md), and in lockstep
 it sat on the critical path: the harness stepped the physics to the capture time, rendered both
 cameras, and only then sent the frame set and stepped on. :class:`RenderWorker` is a subprocess
-(``python -m hil.runner.render_worker``) that builds its own copy of the flight's simulation (the
+(:func:`main` in a fresh interpreter) that builds its own copy of the flight's simulation (the
 same world object, vehicle and rig configuration, the same seed) and renders both cameras from the
 pose it is sent. The runner (hil/runner/flight.py) asks it for frame set k at capture time,
 steps the physics on toward the next capture, and sends frame set k to the stack as soon as the
@@ -114,7 +114,9 @@ class RenderWorker:
             log = open(log_path, "wb")  # noqa: SIM115 - handed to the child, closed below
         try:
             proc = subprocess.Popen(
-                [sys.executable, "-m", "hil.runner.render_worker"],
+                # not ``-m hil.runner.render_worker``: the package imports this module first,
+                # and runpy would then run a second copy of it
+                [sys.executable, "-c", "import sys; from hil.runner.render_worker import main; sys.exit(main())"],
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, close_fds=True,
             )
         except OSError as exc:
