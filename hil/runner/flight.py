@@ -527,8 +527,9 @@ class Flight:
                 break
             if self.opt.progress is not None and st.tick % 240 == 0:
                 self.opt.progress(sim.time_ns / st.duration_ns)
-        # a frame set the worker still renders is delivered (recorded) as the harness's own
-        # render would have been at its capture
+        # a frame set whose send came due goes out, and one the worker still renders is delivered
+        # (recorded), as the harness's own render and send would have been before the end
+        self._transmit_due(st, block=True)
         self._collect(st, block=True)
         self.tally.sim_end_ns = sim.time_ns
 
@@ -550,7 +551,10 @@ class Flight:
             st.stack_gone_at = t
             self.tally.stack_exit_code = self.stack.returncode
             self._event(t, "stack_exit", f"stack is gone (exit code {self.tally.stack_exit_code})")
-            self._collect(st, block=True)  # the worker's answer is read (and dropped) all the same
+            # a send that came due while the stack was up is tried, as it was then; the worker's
+            # answer is read (and dropped) all the same
+            self._transmit_due(st, block=True)
+            self._collect(st, block=True)
             st.outstanding.clear()
             st.ready.clear()
             st.due = None

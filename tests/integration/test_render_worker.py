@@ -170,3 +170,38 @@ def _events(res) -> list[tuple[int, str, str]]:
         if d.get("k") == "event":
             out.append((int(d["t"]), str(d["kind"]), str(d["text"])))
     return out
+
+
+@pytest.mark.slow
+def test_same_flight_with_faults_and_dropped_frames(tmp_path: Path):
+    """A latency longer than the frame period (frame sets dropped unsent) and camera faults (the
+    injector sees the captures in the same order): the same flight, events and record as
+    without the worker. Then the stack killed mid-flight while the worker renders: the flight
+    ends cleanly, and no worker process is left."""
+    import psutil
+
+    base = load_scenario("forest_25x25")
+    faults = [
+        {"at_s": 3.0, "duration_s": 2.0, "kind": "intermittent", "target": "right", "drop_rate": 0.5},
+        {"at_s": 4.0, "duration_s": 1.0, "kind": "garbage", "target": "left"},
+    ]
+    sc = scenario_from_dict({**base.model_dump(), "duration_s": 8.0, "latency_ms": 250.0, "faults": faults})
+    runs = [fly(sc, FlightOptions(out_dir=tmp_path / name, seed=2, mono="oracle", record_images=True,
+                                  parallel_render=par))
+            for name, par in (("serial", False), ("par", True))]
+    serial, par = (r.summary for r in runs)
+    assert serial["error"] is None and serial["frames_dropped"] > 5 and serial["frames_answered"] > 10
+    for key in ("trajectory_digest", "frames_sent", "frames_answered", "frames_dropped", "frames_skipped",
+                "sim_time_s", "error"):
+        assert par[key] == serial[key], key
+    ev = [[e for e in _events(r) if e[1] not in ("render_worker", "stack_ready")] for r in runs]
+    assert ev[0] == ev[1] and any(kind == "fault" for _t, kind, _x in ev[0])
+    assert _image_digest(runs[1].out_dir) == _image_digest(runs[0].out_dir)
+
+    killed = scenario_from_dict({**base.model_dump(), "duration_s": 6.0,
+                                 "faults": [{"at_s": 4.0, "kind": "kill_stack", "target": "stack"}]})
+    res = fly(killed, FlightOptions(out_dir=tmp_path / "killed", seed=2, mono="oracle", record_images=False,
+                                    parallel_render=True))
+    assert res.summary["error"] is None and res.summary["stack_exit_code"] not in (None, 0)
+    me = psutil.Process()
+    assert not [c for c in me.children(recursive=True) if "render_worker" in " ".join(c.cmdline())]
