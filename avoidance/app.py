@@ -150,6 +150,7 @@ class StackApp:
             return
         if self._view is None:
             self._view = ViewMaker(self.pipeline.calib, self.cfg.avoid)
+        self.pipeline.view_labels(per)
         publish(fs, self._view.images(per, altitude_m))
 
     # ------------------------------------------------------------------ main loop

@@ -37,7 +37,7 @@ from avoidance.command import (
 from avoidance.config import StackConfig
 from avoidance.corridor import CameraRays, CorridorPlanner, level_rotation, points_from_depth
 from avoidance.mono import MonoDepthEstimator
-from avoidance.refine import ScaleOffsetFilter, UpdateResult, reliable_points
+from avoidance.refine import ScaleOffsetFilter, UpdateResult, reliable_points, stereo_pixels
 from avoidance.stereo import StereoDepth
 from avoidance.superpixels import Superpixels
 from avoidance.tracks import MotionTracker
@@ -70,6 +70,9 @@ class Perception:
     update: UpdateResult | None
     times: StageTimes
     labels: dict[int, tuple[NDArray[np.int32], int]] = field(default_factory=dict)  # superpixels, when computed
+    #: the images whose superpixels nothing in the command needed (``Pipeline.view_labels``
+    #: segments them when the view asks)
+    deferred_rgb: Mapping[int, U8] | None = None
 
 
 @dataclass(frozen=True)
@@ -168,16 +171,22 @@ class AvoidancePipeline:
         if LEFT in rgb and RIGHT in rgb and self.cfg.refine.enabled:
             stereo = geo.stereo.compute(rgb[LEFT], rgb[RIGHT])
         t2 = time.perf_counter()
-        # superpixels serve the refinement's reliable points and the paper's law
-        need_labels = bool(stereo) or self.corridor is None
+        # superpixels serve the refinement's reliable points (``refine.points: superpixels``)
+        # and the paper's law; with pixel points and the corridor law only the view uses
+        # them, and it segments them itself (``view_labels``)
+        need_labels = self.corridor is None or (bool(stereo) and self.cfg.refine.points != "pixels")
         labels = {c: geo.superpixels.segment(rgb[c]) for c in rgb} if need_labels else {}
+        deferred = rgb if bool(stereo) and not need_labels else None
         t3 = time.perf_counter()
         update: UpdateResult | None = None
         if stereo and self.cfg.refine.enabled:
             xs, ys = [], []
             for c in (LEFT, RIGHT):
-                lab, n = labels[c]
-                x, y = reliable_points(lab, n, mono[c], stereo[c], self.cfg.refine)
+                if self.cfg.refine.points == "pixels":
+                    x, y = stereo_pixels(mono[c], stereo[c], self.cfg.refine)
+                else:
+                    lab, n = labels[c]
+                    x, y = reliable_points(lab, n, mono[c], stereo[c], self.cfg.refine)
                 xs.append(x)
                 ys.append(y)
             update = self.filter.update(np.concatenate(xs), np.concatenate(ys), t_ns)
@@ -195,7 +204,17 @@ class AvoidancePipeline:
         t5 = time.perf_counter()
         ms = 1000.0
         times = StageTimes((t1 - t0) * ms, (t2 - t1) * ms, (t3 - t2) * ms, (t4 - t3) * ms, (t5 - t4) * ms)
-        return Perception(refined, stereo, cmds, update, times, labels)
+        return Perception(refined, stereo, cmds, update, times, labels, deferred)
+
+    def view_labels(self, per: Perception) -> None:
+        """Segment the superpixels of a frame whose command did not need them, for its view
+        (the view's weights image is made of them): the same labels as if computed then."""
+        if per.deferred_rgb is None or per.labels:
+            return
+        rgb = per.deferred_rgb
+        h, w = next(iter(rgb.values())).shape[:2]
+        geo = self._geometry(w, h)
+        per.labels.update({c: geo.superpixels.segment(rgb[c]) for c in rgb})
 
     def step(
         self,
@@ -223,7 +242,7 @@ class AvoidancePipeline:
         times = StageTimes(
             per.times.mono_ms, per.times.stereo_ms, per.times.superpixels_ms, per.times.scaling_ms, per.times.command_ms + extra
         )
-        per = Perception(per.refined_m, per.stereo_m, per.commands, per.update, times, per.labels)
+        per = Perception(per.refined_m, per.stereo_m, per.commands, per.update, times, per.labels, per.deferred_rgb)
         return StepResult(sp, delta_t, delta_v, p_frame, per)
 
     def _stereo_depth(self, per: Perception, cam: int, rays: CameraRays, level: F64 | None) -> F32 | None:

@@ -28,7 +28,33 @@ def _perception():  # noqa: ANN202
     cfg = load_config()
     rgb, dep = render(SCENE, CALIB)
     pipe = AvoidancePipeline(CALIB, cfg, OracleDepthEstimator(cfg.mono.oracle, seed=1))
-    return cfg, pipe, pipe.perceive(rgb, dep, 0)
+    per = pipe.perceive(rgb, dep, 0)
+    pipe.view_labels(per)  # as the stack does before it sends a view
+    return cfg, pipe, per
+
+
+def test_superpixels_are_segmented_only_when_something_uses_them():
+    """The corridor law with pixel points (the flying config) needs no superpixels: perceive
+    leaves them to the view, which gets the labels perceive would have made; the paper's law
+    and superpixel points segment them in perceive, as before."""
+    cfg = load_config()
+    assert cfg.avoid.law == "corridor" and cfg.refine.points == "pixels"
+    rgb, dep = render(SCENE, CALIB)
+    pipe = AvoidancePipeline(CALIB, cfg, OracleDepthEstimator(cfg.mono.oracle, seed=1))
+    per = pipe.perceive(rgb, dep, 0)
+    assert per.labels == {} and per.deferred_rgb is not None
+    pipe.view_labels(per)
+    for other in (cfg.model_copy(update={"avoid": cfg.avoid.model_copy(update={"law": "paper"})}),
+                  cfg.model_copy(update={"refine": cfg.refine.model_copy(update={"points": "superpixels"})})):
+        p2 = AvoidancePipeline(CALIB, other, OracleDepthEstimator(other.mono.oracle, seed=1)).perceive(rgb, dep, 0)
+        assert p2.deferred_rgb is None and set(p2.labels) == {LEFT, RIGHT}
+        for c in (LEFT, RIGHT):
+            np.testing.assert_array_equal(per.labels[c][0], p2.labels[c][0])
+            assert per.labels[c][1] == p2.labels[c][1]
+    # one camera: no stereo, so no superpixels for the refinement nor the view (as before)
+    one = pipe.perceive({LEFT: rgb[LEFT]}, {LEFT: dep[LEFT]}, 100_000_000)
+    pipe.view_labels(one)
+    assert one.labels == {} and one.deferred_rgb is None
 
 
 def test_view_holds_the_refined_depth_and_weights_downsampled():
