@@ -38,7 +38,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         data, val = harness_training_data(run, data, args.harness_worlds, args.harness_poses,
                                           args.procedural_fraction, args.seed,
                                           varied=args.harness_varied,
-                                          flight_worlds=args.harness_flight_worlds)
+                                          flight_worlds=args.harness_flight_worlds,
+                                          people_worlds=args.harness_people)
         suffix = "_harness"
     _log(f"train {len(data)} images ({data.style}), val {len(val)} ({val.style})")
     init_from = Path(args.init_from) if args.init_from else None
@@ -61,7 +62,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def harness_training_data(
     run: Path, procedural: DepthSet, n_worlds: int, poses: int, procedural_fraction: float,
-    seed: int, varied: bool = False, flight_worlds: int = 0,
+    seed: int, varied: bool = False, flight_worlds: int = 0, people_worlds: int = 0,
 ) -> tuple[DepthSet, DepthSet]:
     """Fine-tuning data: vehicle/ worlds (HARNESS_TRAIN_WORLDS, or with ``varied``
     HARNESS_VARIED_WORLDS; train seeds) through the vehicle's rig at 160x120, plus a seeded
@@ -69,9 +70,12 @@ def harness_training_data(
     there); validation on separate harness world seeds (always HARNESS_TRAIN_WORLDS, so runs
     with and without ``varied`` are validated on the same images). ``flight_worlds`` more worlds
     (seeds from HARNESS_FLIGHT_SEED0) are seen through the paper's ``flight`` rig (110 deg x 2),
-    so the network learns the wide rig's perspective too."""
+    so the network learns the wide rig's perspective too. ``people_worlds`` more worlds (seeds
+    from HARNESS_PEOPLE_SEED0) of the training-only people variants (HARNESS_PEOPLE_WORLDS)."""
     from depthtrain.harness_data import (
         HARNESS_FLIGHT_SEED0,
+        HARNESS_PEOPLE_SEED0,
+        HARNESS_PEOPLE_WORLDS,
         HARNESS_TRAIN_SEED0,
         HARNESS_TRAIN_WORLDS,
         HARNESS_VAL_SEED0,
@@ -97,6 +101,14 @@ def harness_training_data(
                                 worlds, harness_train_seeds(flight_worlds, HARNESS_FLIGHT_SEED0),
                                 poses, "160x120", log=_log, seed=seed, rig_preset="flight")
         parts.append(DepthSet.load(fl))
+    if people_worlds > 0:
+        if HARNESS_FLIGHT_SEED0 + flight_worlds > HARNESS_PEOPLE_SEED0:
+            raise DatasetError(f"--harness-flight-worlds {flight_worlds} runs into the people world "
+                               f"seeds ({HARNESS_PEOPLE_SEED0}+)")
+        pe = cached_harness_set(d / f"train_harness_people_{people_worlds}x{poses}_160x120.npz",
+                                HARNESS_PEOPLE_WORLDS, harness_train_seeds(people_worlds, HARNESS_PEOPLE_SEED0),
+                                poses, "160x120", log=_log, seed=seed)
+        parts.append(DepthSet.load(pe))
     if procedural_fraction > 0:
         pairs = np.unique(procedural.pair)
         rng = np.random.default_rng([seed, 5])
@@ -157,6 +169,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="add N harness worlds seen through the paper's flight rig (110 deg x 2); "
                         "measured: two focal lengths in one set cost the sim rig's metric scale "
                         "(validation delta1 0.835 -> 0.40-0.74; docs/stack.md, seventh session)")
+    t.add_argument("--harness-people", type=int, default=0,
+                   help="add N training-only harness worlds with people (capsules in bark and wall "
+                        "textures among trees; never the moving preset's cloth)")
     t.add_argument("--procedural-fraction", type=float, default=0.5)
     t.set_defaults(func=cmd_train)
     e = sub.add_parser("eval", help="Table II on the test sets -> docs/depth.md")

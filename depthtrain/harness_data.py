@@ -22,6 +22,7 @@ Splits (world seeds are disjoint, so no test world is ever trained on):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -46,6 +47,14 @@ HARNESS_UNSEEN_SEEDS: tuple[int, ...] = tuple(range(80_000, 80_008))
 #: first world seed of the training views through the paper's ``flight`` rig (110 deg x 2),
 #: ``--harness-flight-worlds``: after the ``sim``-rig training seeds, before the validation ones
 HARNESS_FLIGHT_SEED0 = 65_000
+#: first world seed of the training-only people worlds (``--harness-people``), after the
+#: flight-rig seeds, before the validation ones
+HARNESS_PEOPLE_SEED0 = 67_000
+#: training-only worlds with people (person-sized capsules among trees, seen at t = 0): the
+#: network had never seen a person and read them 1.3-1.5x too far at 4-6 m (docs/stack.md,
+#: moving obstacles). Their people wear the bark and wall textures, never the moving preset's
+#: cloth, and their radii and heights differ from it, so that preset stays an unseen look.
+HARNESS_PEOPLE_WORLDS: tuple[str, ...] = ("people_bark", "people_wall")
 
 #: more varied training presets (``--harness-varied``): trunk radii from 6 cm to 0.8 m, denser
 #: and bigger boxes, more walls with more gaps (all with the vehicle's textures; never the
@@ -67,7 +76,13 @@ _VARIANTS: dict[str, tuple[str, dict[str, object]]] = {
                                             "size_max_m": 2.5, "height_max_m": 6.0}}),
     "walls_many": ("walls", {"generator": {"kind": "walls", "n_walls": 3, "gaps_per_wall": 2,
                                            "gap_width_m": 2.0}}),
+    "people_bark": ("moving", {"generator": {"kind": "moving", "n_people": 8, "person_radius_m": 0.22,
+                                             "person_height_m": 1.7, "background_density_per_100m2": 3.0}}),
+    "people_wall": ("moving", {"generator": {"kind": "moving", "n_people": 8, "person_radius_m": 0.3,
+                                             "person_height_m": 1.9, "background_density_per_100m2": 4.0}}),
 }
+#: the people's texture in a variant (the generator dresses them in the moving preset's cloth)
+_PERSON_TEXTURE: dict[str, str] = {"people_bark": "bark", "people_wall": "wall"}
 
 
 def harness_world(name: str, seed: int) -> object:
@@ -76,7 +91,12 @@ def harness_world(name: str, seed: int) -> object:
 
     if name in _VARIANTS:
         base, over = _VARIANTS[name]
-        return generate_world(world_preset(base, **over), seed)
+        world = generate_world(world_preset(base, **over), seed)
+        tex = _PERSON_TEXTURE.get(name)
+        if tex is not None:
+            world = dataclasses.replace(world, obstacles=tuple(
+                dataclasses.replace(o, texture=tex) if o.role == "person" else o for o in world.obstacles))
+        return world
     return generate_world(name, seed)
 
 

@@ -9,6 +9,8 @@ import pytest
 
 from depthtrain.errors import DatasetError
 from depthtrain.harness_data import (
+    HARNESS_PEOPLE_SEED0,
+    HARNESS_PEOPLE_WORLDS,
     HARNESS_TEST_SEEDS,
     HARNESS_TRAIN_SEED0,
     HARNESS_TRAIN_WORLDS,
@@ -18,6 +20,7 @@ from depthtrain.harness_data import (
     HARNESS_WORLDS,
     cached_harness_set,
     harness_train_seeds,
+    harness_world,
     render_harness_set,
 )
 
@@ -54,8 +57,43 @@ def test_varied_presets_never_include_the_unseen_ones() -> None:
     from depthtrain.harness_data import _VARIANTS, HARNESS_UNSEEN_WORLDS, HARNESS_VARIED_WORLDS
 
     assert not set(HARNESS_VARIED_WORLDS) & set(HARNESS_UNSEEN_WORLDS)
-    assert not {base for base, _ in _VARIANTS.values()} & set(HARNESS_UNSEEN_WORLDS)
     assert all("texture" not in over for _, over in _VARIANTS.values())
+    # the low-texture walls are never a base; the moving preset only for the people variants,
+    # whose people look different (texture, radius, height): see the next test
+    bases = {name: base for name, (base, _) in _VARIANTS.items()}
+    assert "walls_low_texture" not in bases.values()
+    assert {n for n, b in bases.items() if b in HARNESS_UNSEEN_WORLDS} == set(HARNESS_PEOPLE_WORLDS)
+
+
+def test_people_variants_dress_people_unlike_the_moving_preset() -> None:
+    from vehicle.worlds import generate_world
+
+    moving = [o for o in generate_world("moving", HARNESS_PEOPLE_SEED0).obstacles if o.role == "person"]
+    assert moving and {o.texture for o in moving} == {"cloth"}
+    seen: set[str] = set()
+    for name in HARNESS_PEOPLE_WORLDS:
+        people = [o for o in harness_world(name, HARNESS_PEOPLE_SEED0).obstacles if o.role == "person"]
+        assert len(people) >= len(moving)
+        assert "cloth" not in {o.texture for o in people}
+        assert {(o.radius_m, o.height_m) for o in people}.isdisjoint({(o.radius_m, o.height_m) for o in moving})
+        seen |= {o.texture for o in people}
+    assert seen == {"bark", "wall"}
+    with pytest.raises(DatasetError, match="validation"):
+        harness_train_seeds(HARNESS_VAL_SEED0 - HARNESS_PEOPLE_SEED0 + 1, HARNESS_PEOPLE_SEED0)
+
+
+def test_person_blobs_are_the_pixels_the_people_brought_nearer() -> None:
+    from depthtrain.people_eval import person_blobs
+
+    without = np.full((20, 30), 9.0, dtype=np.float32)
+    without[:, :5] = 0.0  # sky
+    with_people = without.copy()
+    with_people[5:15, 10:14] = 4.0  # a person in front of the background
+    with_people[2:8, 2:6] = 3.0  # one against the sky
+    with_people[18, 25] = 2.0  # one pixel: too small to be a blob
+    blobs = person_blobs(with_people, without, min_px=4)
+    assert sorted(int(b.sum()) for b in blobs) == [24, 40]
+    assert not person_blobs(without, without)
 
 
 def test_flight_rig_views_differ_from_the_sim_rigs_and_keep_off_the_validation_seeds(
