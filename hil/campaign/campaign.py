@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from hil.campaign.errors import CampaignError
-from hil.campaign.execute import FlightJob, FlyFn, execute
+from hil.campaign.execute import FlightJob, FlyFn, execute, write_text_atomic
 from hil.campaign.fields import FieldDraw, FieldJitter, draw_field
 from hil.campaign.stats import Rate
 from hil.scenario import Scenario
@@ -41,6 +41,9 @@ N_WORST = 5
 #: campaign flights end this long (sim s) after the goal, see CampaignConfig.end_after_goal_s
 END_AFTER_GOAL_S = 2.0
 
+
+#: what a campaign writes after its flights; campaign.json, written last, says it is complete
+SUMMARY_FILES = ("campaign.json", "campaign.md", "outcomes.jsonl", "time_to_goal.png", "min_clearance.png")
 
 #: rig variants (``hil campaign --rig-variant``) are named this prefix + the preset or file stem
 RIG_VARIANT_PREFIX = "rig_"
@@ -215,6 +218,10 @@ def run_campaign(
     out.mkdir(parents=True, exist_ok=True)
     variants = [VARIANT_AVOIDANCE, *BASELINES] if cfg.baselines else [VARIANT_AVOIDANCE]
     variants += list(cfg.rigs)
+    # an earlier run's summary would describe flight folders this run rewrites (and look
+    # complete if this one is stopped): gone before the first flight, written again at the end
+    for name in SUMMARY_FILES:
+        (out / name).unlink(missing_ok=True)
     t0 = time.monotonic()
     fields = draw_fields(base, cfg.flights, cfg.seed, cfg.jitter)
     jobs = build_jobs(fields, variants, out, cfg.stack_command, cfg.end_after_goal_s, cfg.rigs)
@@ -231,6 +238,6 @@ def run_campaign(
     }
     from hil.campaign.report import write_campaign_outputs
 
-    files = write_campaign_outputs(base, cfg, table, timing, outcomes, out)
-    (out / "outcomes.jsonl").write_text("".join(json.dumps(o, default=str) + "\n" for o in outcomes))
+    write_text_atomic(out / "outcomes.jsonl", "".join(json.dumps(o, default=str) + "\n" for o in outcomes))
+    files = write_campaign_outputs(base, cfg, table, timing, outcomes, out)  # campaign.json last
     return CampaignResult(table=table, timing=timing, outcomes=outcomes, out_dir=out, files=files)

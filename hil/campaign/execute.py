@@ -50,6 +50,14 @@ class FlightJob:
     end_after_goal_s: float | None = None  # see FlightOptions.end_after_goal_s
 
 
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write a file whole or not at all (a temporary file beside it, renamed over it): a run
+    stopped while it writes never leaves a half-written record."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
 def _finite_min(a: Any) -> float | None:
     x = np.asarray(a, dtype=float)
     x = x[np.isfinite(x)]
@@ -107,9 +115,10 @@ def run_job(job: FlightJob, fly_fn: FlyFn | None = None, extra_checks: ChecksFn 
                        stack_exit_code=None, trajectory_digest=None, left_field=None, path_ratio=None,
                        error=f"{type(exc).__name__}: {exc}", failures=[f"harness error: {exc}"], checks={},
                        has_record=False, traceback=traceback.format_exc())
-    # written after the flight: the runner wants an empty (or earlier-report) folder
-    (out / "scenario.json").write_text(json.dumps(job.scenario, indent=2) + "\n")
-    (out / "outcome.json").write_text(json.dumps(outcome, indent=2, default=str) + "\n")
+    # written after the flight: the runner wants an empty (or earlier-report) folder;
+    # outcome.json last: it says the flight finished
+    write_text_atomic(out / "scenario.json", json.dumps(job.scenario, indent=2) + "\n")
+    write_text_atomic(out / "outcome.json", json.dumps(outcome, indent=2, default=str) + "\n")
     return outcome
 
 

@@ -11,6 +11,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from hil.campaign.execute import write_text_atomic  # noqa: E402
 from hil.campaign.stats import Rate  # noqa: E402
 
 if TYPE_CHECKING:
@@ -134,8 +135,8 @@ def write_campaign_outputs(
                       f"[{w['folder']}]({target}) — {why}")
         md.append("")
     files["campaign_md"] = out / "campaign.md"
-    files["campaign_md"].write_text("\n".join(md) + "\n")
-    files["campaign_json"] = out / "campaign.json"
-    files["campaign_json"].write_text(json.dumps({"table": table, "timing": timing, "worst_reports": links},
-                                                 indent=2, default=str) + "\n")
+    write_text_atomic(files["campaign_md"], "\n".join(md) + "\n")
+    files["campaign_json"] = out / "campaign.json"  # last, whole or not at all: the run is complete
+    write_text_atomic(files["campaign_json"], json.dumps({"table": table, "timing": timing, "worst_reports": links},
+                                                         indent=2, default=str) + "\n")
     return files
