@@ -1,7 +1,8 @@
 """``hil``: the harness' command line.
 
 Exit codes: 0 success / all checks passed, 1 the flight or suite failed its criteria,
-2 bad input (unknown scenario, invalid file, bad arguments), 3 the harness itself failed.
+2 bad input (unknown scenario, invalid file, bad arguments), 3 the harness itself failed,
+128 + N stopped by signal N (130 SIGINT, 143 SIGTERM).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from hil import __version__
-from hil.errors import HilError, ScenarioError
+from hil.errors import FlightsInterrupted, HilError, ScenarioError
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -201,6 +202,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except HilError as exc:
         print(f"hil: {exc}", file=sys.stderr)
         return EXIT_HARNESS
+    except FlightsInterrupted as exc:  # e.g. "hil: campaign interrupted by SIGTERM; 3 of 8 flights finished"
+        print(f"hil: {args.command} {exc}", file=sys.stderr)
+        return 128 + exc.signum
     except KeyboardInterrupt:
         print("hil: interrupted", file=sys.stderr)
         return 130

@@ -46,12 +46,16 @@ def _is_zombie(pid: int) -> bool:
 _LIVE: weakref.WeakSet[ManagedProcess] = weakref.WeakSet()
 
 
-def _cleanup_all() -> None:
+def stop_all(timeout_s: float = 1.0) -> None:
+    """Stop every process started here and not stopped yet: at interpreter exit, and when a
+    campaign worker is told to stop (its stack is in a session of its own: no signal sent to the
+    worker reaches it)."""
     for proc in list(_LIVE):
-        proc.stop(timeout_s=1.0)
+        with contextlib.suppress(Exception):  # one that does not stop must not spare the others
+            proc.stop(timeout_s=timeout_s)
 
 
-atexit.register(_cleanup_all)
+atexit.register(stop_all)
 
 
 class ManagedProcess:

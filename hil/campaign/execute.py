@@ -6,25 +6,40 @@ and sockets do not survive ``fork``); ``scheduler`` sends the jobs to a Dask dis
 cluster instead (``dask.distributed.Client(address)``). Results come back in any order and are
 returned in job order, so the outcome never depends on the executor: each flight is a function
 of its job alone (lockstep).
+
+Stopping a local run: SIGINT, SIGTERM or SIGHUP to the process that runs :func:`execute` stops
+the flights (in this process: the flight's teardown stops its stack; on local workers: the pool's
+queued jobs are cancelled and each worker is sent SIGTERM, on which it stops its stack and exits)
+and raises :class:`~hil.errors.FlightsInterrupted`. A flight is finished once its
+``outcome.json`` is there (written whole or not at all). A worker whose parent dies, even by
+SIGKILL, gets SIGTERM (Linux: ``PR_SET_PDEATHSIG``; elsewhere a thread watches its parent).
+A Ctrl-C at a terminal reaches the workers too: they leave it to the parent.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
+import signal
+import sys
+import threading
+import time
 import traceback
 import uuid
-from collections.abc import Callable, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 import numpy as np
 
 from hil.campaign.errors import CampaignError
+from hil.errors import FlightsInterrupted
 
 #: ``fly(scenario, options) -> FlightResult``; the product always uses hil.runner.fly.
 FlyFn = Callable[[Any, Any], Any]
@@ -154,19 +169,182 @@ def execute(
 
     if scheduler is not None:
         _execute_dask(jobs, scheduler, fly_fn, extra_checks, done)
-    else:
-        n = default_workers() if workers is None else int(workers)
-        if n < 1:
-            raise CampaignError(f"--workers must be at least 1, got {n}")
-        if n == 1:
-            for j in jobs:
-                done(run_job(j, fly_fn, extra_checks))
-        else:
-            with ProcessPoolExecutor(max_workers=min(n, len(jobs)), mp_context=get_context("spawn")) as pool:
-                futs: list[Future[dict[str, Any]]] = [pool.submit(run_job, j, fly_fn, extra_checks) for j in jobs]
-                for f in as_completed(futs):
-                    done(f.result())
+        return [results[k] for k in keys]
+    n = default_workers() if workers is None else int(workers)
+    if n < 1:
+        raise CampaignError(f"--workers must be at least 1, got {n}")
+    try:
+        with _signals_interrupt():
+            if n == 1:
+                for j in jobs:
+                    done(run_job(j, fly_fn, extra_checks))
+            else:
+                _execute_pool(jobs, min(n, len(jobs)), fly_fn, extra_checks, done)
+    except FlightsInterrupted:
+        raise
+    except KeyboardInterrupt as exc:
+        signum = exc.signum if isinstance(exc, _Signalled) else signal.SIGINT
+        raise FlightsInterrupted(signum, len(results), len(jobs)) from exc
     return [results[k] for k in keys]
+
+
+# ------------------------------------------------------------------ stopping a local run
+#: signals that stop a local run (SIGINT where it raises KeyboardInterrupt, the others where
+#: they are at their default action, which would kill the process without any cleanup)
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+#: how long the workers have to stop their stacks (ManagedProcess.stop: SIGTERM, 1 s, SIGKILL,
+#: the group gone) before they are killed
+WORKER_STOP_WAIT_S = 10.0
+#: how soon the process running the pool notices a signal
+SIGNAL_POLL_S = 0.2
+
+
+class _Signalled(KeyboardInterrupt):
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _signals_interrupt() -> Iterator[None]:
+    """While flights run here: SIGTERM and SIGHUP raise in the main thread as SIGINT does; the
+    first signal only (more while the flights are being stopped do not cut that short)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signal handlers can only be set from the main thread
+        return
+    fired: list[int] = []
+
+    def handler(signum: int, _frame: FrameType | None) -> None:
+        if not fired:
+            fired.append(signum)
+            raise _Signalled(signum)
+
+    old: dict[int, Any] = {}
+    for s in STOP_SIGNALS:
+        cur = signal.getsignal(s)
+        if cur is signal.SIG_DFL or (s == signal.SIGINT and cur is signal.default_int_handler):
+            old[s] = signal.signal(s, handler)
+    try:
+        yield
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+
+
+def _execute_pool(
+    jobs: Sequence[FlightJob],
+    n: int,
+    fly_fn: FlyFn | None,
+    extra_checks: ChecksFn | None,
+    done: Callable[[dict[str, Any]], None],
+) -> None:
+    pool = ProcessPoolExecutor(max_workers=n, mp_context=get_context("spawn"),
+                               initializer=_worker_init, initargs=(os.getpid(),))
+    try:
+        pending: set[Future[dict[str, Any]]] = {pool.submit(run_job, j, fly_fn, extra_checks) for j in jobs}
+        while pending:
+            # a timed wait, not as_completed(): a signal the kernel hands to another thread
+            # (the pool's, BLAS's) does not wake a main thread blocked on a lock; its handler
+            # runs at the next bytecode this thread executes
+            finished, pending = wait(pending, timeout=SIGNAL_POLL_S, return_when=FIRST_COMPLETED)
+            for f in finished:
+                done(f.result())
+    except BaseException:  # a signal, a broken pool, on_done raising: the workers go too
+        _stop_pool(pool)
+        raise
+    pool.shutdown(wait=True)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Cancel the queued jobs, SIGTERM every worker (each stops its stack and exits), wait for
+    them; SIGKILL those still there after WORKER_STOP_WAIT_S."""
+    # Python 3.11 has no ProcessPoolExecutor.terminate_workers() (3.14): the pool's processes
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        with contextlib.suppress(OSError, ValueError):
+            p.terminate()
+    deadline = time.monotonic() + WORKER_STOP_WAIT_S
+    for p in procs:
+        with contextlib.suppress(OSError, ValueError, AssertionError):
+            p.join(max(0.0, deadline - time.monotonic()))
+    for p in procs:
+        with contextlib.suppress(OSError, ValueError, AssertionError):
+            if p.is_alive():
+                p.kill()
+                p.join(2.0)
+
+
+_PR_SET_PDEATHSIG = 1
+_worker_stopping = threading.Lock()
+
+
+def _worker_init(parent_pid: int) -> None:
+    """Initializer of each local worker: SIGTERM stops its stack and ends it; SIGINT and SIGHUP
+    are left to the parent (a Ctrl-C or a hangup reaches the whole process group: the parent
+    then stops the workers); the worker gets SIGTERM when its parent dies, however it dies."""
+    signal.signal(signal.SIGTERM, _worker_stop)
+    for s in (signal.SIGINT, signal.SIGHUP):
+        if signal.getsignal(s) is not signal.SIG_IGN:  # not SIG_IGN: the stack would inherit that
+            signal.signal(s, _worker_ignore)
+    # A Python handler runs in the main thread, when it next executes bytecode: not soon if the
+    # kernel handed the signal to another thread while the main one waits in a blocking call
+    # (a sleep, a socket read with a long timeout). The C handler also writes the signal's
+    # number to the wakeup fd, whatever the thread: a thread of ours reads it and stops.
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+    threading.Thread(target=_watch_signals, args=(r,), name="hil-worker-signals", daemon=True).start()
+    if not _parent_death_signal(signal.SIGTERM):
+        threading.Thread(target=_watch_parent, args=(parent_pid,), name="hil-watch-parent", daemon=True).start()
+    if os.getppid() != parent_pid:  # it died before the death signal was set up
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _parent_death_signal(signum: int) -> bool:
+    """Linux: have the kernel send ``signum`` to this process when its parent dies (strictly:
+    the parent's thread that started it, here the one in execute(): ``submit`` starts the
+    workers; the pool's own thread would only with ``max_tasks_per_child``, not used)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        return int(libc.prctl(_PR_SET_PDEATHSIG, int(signum), 0, 0, 0)) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _watch_parent(parent_pid: int) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(0.5)
+    os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _watch_signals(fd: int) -> None:
+    while data := os.read(fd, 64):
+        if int(signal.SIGTERM) in data:
+            _worker_stop(signal.SIGTERM, None)
+
+
+def _worker_ignore(_signum: int, _frame: FrameType | None) -> None:
+    pass
+
+
+def _worker_stop(signum: int, _frame: FrameType | None) -> None:
+    """Stop the processes this worker started (a stack has a session of its own: no signal
+    sent here reaches it; a render worker ends on its closed pipe) and exit now, whatever the
+    worker was doing: its flight is unfinished (no outcome.json) and the parent is not waiting
+    for it. Runs once, in the main thread (the handler) or in the signal thread."""
+    if not _worker_stopping.acquire(blocking=False):
+        return
+    try:
+        proc_mod = sys.modules.get("hil.process")  # not imported: nothing was started
+        if proc_mod is not None:
+            proc_mod.stop_all(timeout_s=1.0)
+    finally:
+        os._exit(128 + signum)
 
 
 def _execute_dask(
