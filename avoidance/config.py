@@ -229,6 +229,9 @@ class CorridorConfig(_Strict):
     track_min_speed_mps: float = Field(default=0.6, ge=0.0, description="slower tracks count as static")
     track_scale_error: float = Field(default=0.3, ge=0.0, lt=1.0, description="range scale error a static object may show")
     track_persist: int = Field(default=2, ge=1, description="consecutive fast fits before a track counts as moving")
+    track_static_copy: bool = Field(
+        default=True, description="a moving track's points also block where they are now, as static points "
+        "(false: only where they will be, so the vehicle may pass behind a walker)")
     memory_s: float = Field(default=1.5, ge=0.0, description="remembered points (blind sides only)")
     memory_near_m: float = Field(default=0.3, ge=0.0, description="remembered points nearer are kept even in view")
 

@@ -345,6 +345,8 @@ class AvoidancePipeline:
         else:
             pts = np.zeros((0, 2))
         moving = self._moving(pts, n, e, yaw_rad, t_ns, velocity_ne_mps)
+        if moving is not None and not self.cfg.corridor.track_static_copy:
+            pts = pts[~self.tracker.moving_mask]  # met where they will be only (and not remembered)
         cmd = self.corridor.step(pts, (n, e), yaw_rad, goal_ne_m, t_ns, velocity_ne_mps, moving)
         if log.isEnabledFor(logging.DEBUG) and pts.size:
             order = np.argsort(np.hypot(pts[:, 0], pts[:, 1]))[:4]

@@ -91,6 +91,16 @@ def segments(points_ne: F64, position_ne: tuple[float, float], cfg: CorridorConf
     return lab, k + 1
 
 
+def _moving_mask(lab: NDArray[np.int32], ids: NDArray[np.int64], matched: list[tuple[int, _Track]]) -> NDArray[np.bool_]:
+    """This frame's points whose segment continued a moving track (segment ``ci`` is label
+    ``ids[ci]``)."""
+    mask = np.zeros(len(lab), dtype=bool)
+    for ci, tr in matched:
+        if tr.moving:
+            mask |= lab == ids[ci]
+    return mask
+
+
 class MotionTracker:
     """Tracks of this frame's obstacle clusters (NED) and their velocities."""
 
@@ -98,6 +108,8 @@ class MotionTracker:
         self.cfg = cfg
         self.tracks: list[_Track] = []
         self._t_ns = 0
+        #: this frame's points (of the last update) that belong to a moving track
+        self.moving_mask: NDArray[np.bool_] = np.zeros(0, dtype=bool)
 
     def update(self, points_ne: F64, position_ne: tuple[float, float], t_ns: int,
                velocity_ne: tuple[float, float] | None = None) -> None:
@@ -125,6 +137,7 @@ class MotionTracker:
         free_tracks = list(self.tracks)
         used_c: set[int] = set()
         used_t: set[int] = set()
+        matched: list[tuple[int, _Track]] = []
         if len(cents) and free_tracks:
             preds = np.stack([tr.predict(t_ns) for tr in free_tracks])
             dist = np.hypot(cents[:, None, 0] - preds[None, :, 0], cents[:, None, 1] - preds[None, :, 1])
@@ -145,6 +158,8 @@ class MotionTracker:
                 tr.missed_since_ns = None
                 tr.points_ne = points_ne[lab == ids[ci]]
                 self._fit(tr, position_ne, t_ns, velocity_ne)
+                matched.append((ci, tr))
+        self.moving_mask = _moving_mask(lab, ids, matched)
         kept: list[_Track] = []
         for ti, tr in enumerate(free_tracks):
             if ti not in used_t:

@@ -66,6 +66,7 @@ def test_static_obstacles_never_count_as_moving(speed, heading, scale, seed):
         tr.update(pts, (float(eye[0]), float(eye[1])), k * DT_NS, (float(vel[0]), float(vel[1])))
         assert tr.moving_tracks() == []
         assert len(tr.moving_points()[0]) == 0
+        assert tr.moving_mask.shape == (len(pts),) and not tr.moving_mask.any()
 
 
 @settings(max_examples=30, deadline=None)
@@ -78,14 +79,18 @@ def test_static_obstacles_never_count_as_moving(speed, heading, scale, seed):
 def test_a_person_crossing_the_path_is_found_and_predicted(walk, side, vehicle_speed, scale):
     tr = MotionTracker(CFG)
     found = None
+    trunk = np.array([4.0, -side * 2.0])  # a static trunk on the other side
     for k in range(20):
         t = k * 0.1
         eye = np.array([vehicle_speed * t, 0.0])
         person = np.array([6.0, side * (3.0 - walk * t)])  # walks toward the path (north-east frame)
-        pts = _seen([person], eye, scale)
+        pts = _seen([person, trunk], eye, scale)
         tr.update(pts, (float(eye[0]), float(eye[1])), k * DT_NS, (vehicle_speed, 0.0))
         if tr.moving_tracks():
             found = (k, tr.moving_tracks()[0], tr.moving_points())
+            # this frame's points of the moving track: the person's (the first face), not the trunk's
+            n_face = len(pts) // 2
+            assert tr.moving_mask[n_face:].sum() == 0 and tr.moving_mask[:n_face].sum() >= n_face // 2
             break
     assert found is not None, "never tracked as moving"
     k, (_centre, v), (pts, vel) = found
