@@ -86,6 +86,17 @@ def harness_training_data(
 
     d = run / "data"
     worlds, tag = (HARNESS_VARIED_WORLDS, "varied_") if varied else (HARNESS_TRAIN_WORLDS, "")
+    # (option, count, first seed, what, file tag, presets, rig) of the extra splits, in seed order;
+    # every clash is refused before anything is rendered
+    splits = [("--harness-worlds", n_worlds, HARNESS_TRAIN_SEED0, "", "", worlds, "sim"),
+              ("--harness-flight-worlds", flight_worlds, HARNESS_FLIGHT_SEED0, "flight-rig", f"{tag}flight",
+               worlds, "flight"),
+              ("--harness-people", people_worlds, HARNESS_PEOPLE_SEED0, "people", "people",
+               HARNESS_PEOPLE_WORLDS, "sim")]
+    for i, (flag, n_a, seed0_a, *_) in enumerate(splits):
+        for _, n_b, seed0_b, what, *_ in splits[i + 1:]:
+            if n_a > 0 and n_b > 0 and seed0_a + n_a > seed0_b:
+                raise DatasetError(f"{flag} {n_a} runs into the {what} world seeds ({seed0_b}+)")
     tr = cached_harness_set(d / f"train_harness_{tag}{n_worlds}x{poses}_160x120.npz", worlds,
                             harness_train_seeds(n_worlds, HARNESS_TRAIN_SEED0), poses, "160x120",
                             log=_log, seed=seed)
@@ -93,22 +104,11 @@ def harness_training_data(
                             harness_train_seeds(12, HARNESS_VAL_SEED0), 4, "160x120", log=_log,
                             seed=seed)
     parts = [DepthSet.load(tr)]
-    if flight_worlds > 0:
-        if HARNESS_TRAIN_SEED0 + n_worlds > HARNESS_FLIGHT_SEED0:
-            raise DatasetError(f"--harness-worlds {n_worlds} runs into the flight-rig world seeds "
-                               f"({HARNESS_FLIGHT_SEED0}+)")
-        fl = cached_harness_set(d / f"train_harness_{tag}flight_{flight_worlds}x{poses}_160x120.npz",
-                                worlds, harness_train_seeds(flight_worlds, HARNESS_FLIGHT_SEED0),
-                                poses, "160x120", log=_log, seed=seed, rig_preset="flight")
-        parts.append(DepthSet.load(fl))
-    if people_worlds > 0:
-        if HARNESS_FLIGHT_SEED0 + flight_worlds > HARNESS_PEOPLE_SEED0:
-            raise DatasetError(f"--harness-flight-worlds {flight_worlds} runs into the people world "
-                               f"seeds ({HARNESS_PEOPLE_SEED0}+)")
-        pe = cached_harness_set(d / f"train_harness_people_{people_worlds}x{poses}_160x120.npz",
-                                HARNESS_PEOPLE_WORLDS, harness_train_seeds(people_worlds, HARNESS_PEOPLE_SEED0),
-                                poses, "160x120", log=_log, seed=seed)
-        parts.append(DepthSet.load(pe))
+    for _, n, seed0, _, name, sets, rig in splits[1:]:
+        if n > 0:
+            parts.append(DepthSet.load(cached_harness_set(
+                d / f"train_harness_{name}_{n}x{poses}_160x120.npz", sets, harness_train_seeds(n, seed0),
+                poses, "160x120", log=_log, seed=seed, rig_preset=rig)))
     if procedural_fraction > 0:
         pairs = np.unique(procedural.pair)
         rng = np.random.default_rng([seed, 5])

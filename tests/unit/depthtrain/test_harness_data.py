@@ -112,3 +112,24 @@ def test_flight_rig_views_differ_from_the_sim_rigs_and_keep_off_the_validation_s
     assert not np.array_equal(fl.rgb, sim.rgb)
     with pytest.raises(DatasetError, match="validation"):
         harness_train_seeds(HARNESS_VAL_SEED0 - HARNESS_FLIGHT_SEED0 + 1, HARNESS_FLIGHT_SEED0)
+
+
+def test_extra_splits_that_clash_are_refused_before_anything_is_rendered(tmp_path: Path,
+                                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    import depthtrain.harness_data as hd
+    from depthtrain.cli import harness_training_data
+    from depthtrain.data import DepthSet
+
+    def no_render(*_a: object, **_k: object) -> None:
+        raise AssertionError("rendered before the seed check")
+
+    monkeypatch.setattr(hd, "cached_harness_set", no_render)
+    empty = DepthSet.load(cached_harness_set(tmp_path / "e.npz", ["forest_25"], [HARNESS_TRAIN_SEED0], 1,
+                                             "160x120", log=lambda _m: None))
+    from depthtrain.harness_data import HARNESS_FLIGHT_SEED0
+    too_many = HARNESS_PEOPLE_SEED0 - HARNESS_FLIGHT_SEED0 + 1
+    with pytest.raises(DatasetError, match="--harness-flight-worlds .* people world seeds"):
+        harness_training_data(tmp_path, empty, 1, 1, 0.0, 0, flight_worlds=too_many, people_worlds=1)
+    with pytest.raises(DatasetError, match="--harness-worlds .* flight-rig world seeds"):
+        harness_training_data(tmp_path, empty, HARNESS_FLIGHT_SEED0 - HARNESS_TRAIN_SEED0 + 1, 1, 0.0, 0,
+                              flight_worlds=1)
