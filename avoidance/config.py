@@ -234,6 +234,15 @@ class CorridorConfig(_Strict):
         "(false: only where they will be, so the vehicle may pass behind a walker)")
     memory_s: float = Field(default=1.5, ge=0.0, description="remembered points (blind sides only)")
     memory_near_m: float = Field(default=0.3, ge=0.0, description="remembered points nearer are kept even in view")
+    memory_edge_deg: float = Field(
+        default=0.0, ge=0.0,
+        description="remembered points within memory_edge_range_m in the outer band of this width at each side of "
+                    "the view are kept (the network reads near surfaces there far); 0 = off")
+    memory_edge_range_m: float = Field(default=1.5, ge=0.0, description="see memory_edge_deg")
+    memory_stereo_range_m: float = Field(
+        default=0.0, ge=0.0,
+        description="remembered confirmed-stereo points nearer than this are kept until memory_s even in view "
+                    "(below the stereo cut or beside the overlap only the network sees them); 0 = off")
 
     @model_validator(mode="after")
     def _radii(self) -> CorridorConfig:

@@ -239,6 +239,7 @@ class CorridorPlanner:
     blocked_side: int = 0  # +1 right, -1 left, 0 not blocked
     _mem_ne: F64 = field(default_factory=lambda: np.zeros((0, 2)))  # remembered points, NED (north, east)
     _mem_t: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # their capture ns
+    _mem_stereo: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, dtype=bool))  # measured by stereo
     _moving: tuple[F64, F64] | None = None  # this frame's moving points and their velocities (body frame)
 
     def _free(self, pts: F64, headings: F64, radius: float) -> F64:
@@ -265,24 +266,40 @@ class CorridorPlanner:
         n = max(3, int(round(2 * math.degrees(span) / self.cfg.heading_step_deg)) + 1)
         return np.linspace(-span, span, n)
 
-    def _remember(self, pts_fr: F64, position_ne: tuple[float, float], yaw: float, t_ns: int) -> F64:
+    def _remember(self, pts_fr: F64, position_ne: tuple[float, float], yaw: float, t_ns: int,
+                  stereo: NDArray[np.bool_] | None = None) -> F64:
         """Return the remembered points the cameras cannot see now (body frame), then add this
-        frame's points. A remembered point inside the current view is forgotten for good: the
-        view shows nothing there now, so it was noise or has moved."""
+        frame's points (``stereo``: which of them stereo measured). A remembered point inside
+        the current view is forgotten for good: the view shows nothing there now, so it was
+        noise or has moved (except the near ones that ``memory_edge_deg`` and
+        ``memory_stereo_range_m`` keep)."""
         c, s = math.cos(yaw), math.sin(yaw)
         n0, e0 = position_ne
         horizon = t_ns - int(self.cfg.memory_s * 1e9)
         keep_t = (self._mem_t > horizon) & (self._mem_t < t_ns)
-        old, old_t = self._mem_ne[keep_t], self._mem_t[keep_t]
+        old, old_t, old_st = self._mem_ne[keep_t], self._mem_t[keep_t], self._mem_stereo[keep_t]
         dn, de = old[:, 0] - n0, old[:, 1] - e0
         fwd, right = dn * c + de * s, -dn * s + de * c
-        in_view = (np.abs(np.arctan2(right, fwd)) < self.view_half_rad - math.radians(2.0)) & (
-            np.hypot(fwd, right) > self.cfg.memory_near_m
-        )
+        bearing, rng = np.abs(np.arctan2(right, fwd)), np.hypot(fwd, right)
+        in_view = (bearing < self.view_half_rad - math.radians(2.0)) & (rng > self.cfg.memory_near_m)
+        if self.cfg.memory_edge_deg > 0:
+            # near the view's sides the cameras see only through the network, which reads a
+            # surface 0.6-1.1 m away 1.5-2x too far (a gap's edge, a post): there a near point
+            # remembered from a better view stays until memory_s, whatever the frame says
+            edge = (bearing >= self.view_half_rad - math.radians(self.cfg.memory_edge_deg)) & (
+                rng < self.cfg.memory_edge_range_m)
+            in_view &= ~edge
+        if self.cfg.memory_stereo_range_m > 0:
+            # a surface stereo measured stays for memory_s when near: nearer than ~1 m a beam
+            # under the cameras drops below the stereo cut and a post leaves the overlap, and
+            # the network alone reads them far or as the ground
+            in_view &= ~(old_st & (rng < self.cfg.memory_stereo_range_m))
         blind = ~in_view
         ne = np.stack([n0 + pts_fr[:, 0] * c - pts_fr[:, 1] * s, e0 + pts_fr[:, 0] * s + pts_fr[:, 1] * c], axis=1)
         self._mem_ne = np.concatenate([old[blind], ne])
         self._mem_t = np.concatenate([old_t[blind], np.full(len(ne), t_ns, dtype=np.int64)])
+        new_st = np.zeros(len(ne), dtype=bool) if stereo is None else np.asarray(stereo, dtype=bool)
+        self._mem_stereo = np.concatenate([old_st[blind], new_st])
         return np.stack([fwd[blind], right[blind]], axis=1)
 
     def step(
@@ -294,12 +311,14 @@ class CorridorPlanner:
         t_ns: int,
         velocity_ne_mps: tuple[float, float] | None = None,
         moving_fr: tuple[F64, F64] | None = None,
+        stereo_mask: NDArray[np.bool_] | None = None,
     ) -> CorridorCommand:
         """One frame's command. ``points_fr`` are this frame's obstacle points (remembered for
         later frames); ``moving_fr`` are those of them that move, with their velocities
-        (body frame, forward/right), met where they will be (avoidance/tracks.py)."""
+        (body frame, forward/right), met where they will be (avoidance/tracks.py);
+        ``stereo_mask`` marks the points stereo measured (None: none)."""
         cfg = self.cfg
-        pts = self._obstacles(points_fr, position_ne_m, yaw_rad, t_ns)
+        pts = self._obstacles(points_fr, position_ne_m, yaw_rad, t_ns, stereo_mask)
         self._moving = moving_fr
         dn, de = goal_ne_m[0] - position_ne_m[0], goal_ne_m[1] - position_ne_m[1]
         dist = math.hypot(dn, de)
@@ -329,10 +348,11 @@ class CorridorPlanner:
         return CorridorCommand(course, v, self._p_coll(pts), chosen, free_course, blocked, int(pts.shape[0]),
                                motion)
 
-    def _obstacles(self, points_fr: F64, position_ne_m: tuple[float, float], yaw_rad: float, t_ns: int) -> F64:
+    def _obstacles(self, points_fr: F64, position_ne_m: tuple[float, float], yaw_rad: float, t_ns: int,
+                   stereo_mask: NDArray[np.bool_] | None = None) -> F64:
         """This frame's points and the remembered ones the cameras cannot see now (body frame);
         this frame's points are remembered for later frames."""
-        remembered = self._remember(points_fr, position_ne_m, yaw_rad, t_ns)
+        remembered = self._remember(points_fr, position_ne_m, yaw_rad, t_ns, stereo_mask)
         if log.isEnabledFor(logging.DEBUG) and remembered.size:
             o = np.argsort(np.hypot(remembered[:, 0], remembered[:, 1]))[:3]
             log.debug("corridor remembered nearest (fwd, right) m: %s of %d", np.round(remembered[o], 2).tolist(),

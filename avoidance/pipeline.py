@@ -338,16 +338,20 @@ class AvoidancePipeline:
                 if sd is not None:
                     rays1 = CameraRays(geo.rays[c].rays_flu, geo.rays[c].origin_flu_m, 1)
                     st_pts.append(points_from_depth(sd, rays1, alt, self.cfg.corridor, level))
+            n_mono = len(pts)
             if self.cfg.corridor.stereo_max_m > 0:
                 conf = self._confirmed_stereo(np.concatenate(st_pts) if st_pts else np.zeros((0, 2)), n, e, yaw_rad)
                 if len(conf):
                     pts = np.concatenate([pts, conf])
+            is_stereo = np.arange(len(pts)) >= n_mono
         else:
             pts = np.zeros((0, 2))
+            is_stereo = np.zeros(0, dtype=bool)
         moving = self._moving(pts, n, e, yaw_rad, t_ns, velocity_ne_mps)
         if moving is not None and not self.cfg.corridor.track_static_copy:
-            pts = pts[~self.tracker.moving_mask]  # met where they will be only (and not remembered)
-        cmd = self.corridor.step(pts, (n, e), yaw_rad, goal_ne_m, t_ns, velocity_ne_mps, moving)
+            still = ~self.tracker.moving_mask
+            pts, is_stereo = pts[still], is_stereo[still]  # met where they will be only (and not remembered)
+        cmd = self.corridor.step(pts, (n, e), yaw_rad, goal_ne_m, t_ns, velocity_ne_mps, moving, is_stereo)
         if log.isEnabledFor(logging.DEBUG) and pts.size:
             order = np.argsort(np.hypot(pts[:, 0], pts[:, 1]))[:4]
             log.debug("corridor nearest points (fwd, right) m: %s", np.round(pts[order], 2).tolist())

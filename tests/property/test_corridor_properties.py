@@ -301,3 +301,66 @@ def test_free_distance_drops_only_points_that_cannot_matter(pts, radius, block_k
     got = free_distance(arr, headings, radius, block_k, cap)
     want = _free_distance_all_points(arr, headings, radius, block_k, cap)
     assert np.array_equal(got, want)
+
+
+@FAST
+@given(st.floats(0.5, 1.4), st.floats(3.0, 14.0), st.sampled_from([-1.0, 1.0]), st.floats(1.4, 2.5))
+def test_a_near_point_at_the_view_edge_outlives_a_far_reading_there(
+    range_m: float, edge_off_deg: float, side: float, far_k: float
+) -> None:
+    """``memory_edge_deg``: a trunk remembered near the vehicle, now in the outer band of the
+    view where the frame reads it ``far_k`` times too far, is still remembered (kept until
+    memory_s); with the option off, or in the middle of the view, the frame's reading wins."""
+    b = side * (VIEW_HALF - math.radians(edge_off_deg))
+    seen = np.array([[range_m * math.cos(b), range_m * math.sin(b)]] * 3)
+    far = seen * far_k
+
+    def remembered_after(cfg: CorridorConfig, pts0: np.ndarray, pts1: np.ndarray) -> np.ndarray:
+        pl = CorridorPlanner(cfg, AV, VIEW_HALF)
+        pl.step(pts0, (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000)
+        pl.step(pts1, (0.0, 0.0), 0.0, (20.0, 0.0), 1_100_000_000)
+        old = pl._mem_t == 1_000_000_000
+        return pl._mem_ne[old]
+
+    on = CC.model_copy(update={"memory_edge_deg": 15.0, "memory_edge_range_m": 1.5})
+    off = CC.model_copy(update={"memory_edge_deg": 0.0})
+    kept = remembered_after(on, seen, far)
+    assert len(kept) == 3 and np.allclose(kept, seen)  # NED = body at the origin, heading north
+    assert len(remembered_after(off, seen, far)) == 0
+    # in the middle of the view the frame is authoritative, with the option on too
+    mid = np.array([[range_m, 0.0]] * 3)
+    assert len(remembered_after(on, mid, mid * far_k)) == 0
+    # and a point beyond memory_edge_range_m at the edge is not kept
+    beyond = seen * (1.6 / range_m)
+    assert len(remembered_after(on, beyond, beyond * far_k)) == 0
+
+
+@FAST
+@given(st.floats(0.6, 1.4), st.floats(-20.0, 20.0), st.floats(1.5, 3.0))
+def test_a_near_stereo_point_outlives_a_frame_that_no_longer_sees_it(
+    range_m: float, bearing_deg: float, far_k: float
+) -> None:
+    """``memory_stereo_range_m``: a beam stereo measured 0.6-1.4 m ahead, which the next frame
+    reads far (below the stereo cut only the network sees it), is still remembered; a mono
+    point there is not, nor is a stereo point beyond the range, nor with the option off."""
+    b = math.radians(bearing_deg)
+    seen = np.array([[range_m * math.cos(b), range_m * math.sin(b)]] * 3)
+
+    def remembered_after(cfg: CorridorConfig, pts0: np.ndarray, stereo: bool) -> np.ndarray:
+        pl = CorridorPlanner(cfg, AV, VIEW_HALF)
+        pl.step(pts0, (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000, stereo_mask=np.full(len(pts0), stereo))
+        pl.step(pts0 * far_k, (0.0, 0.0), 0.0, (20.0, 0.0), 1_100_000_000)
+        return pl._mem_ne[pl._mem_t == 1_000_000_000]
+
+    on = CC.model_copy(update={"memory_stereo_range_m": 1.5})
+    kept = remembered_after(on, seen, True)
+    assert len(kept) == 3 and np.allclose(kept, seen)
+    assert len(remembered_after(on, seen, False)) == 0
+    assert len(remembered_after(CC.model_copy(update={"memory_stereo_range_m": 0.0}), seen, True)) == 0
+    assert len(remembered_after(on, seen * (1.6 / range_m), True)) == 0
+    # and a kept point blocks the corridor ahead that the far reading left open
+    pl = CorridorPlanner(on, AV, VIEW_HALF)
+    ahead = np.array([[range_m, 0.0]] * 3)
+    pl.step(ahead, (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000, stereo_mask=np.ones(3, dtype=bool))
+    cmd = pl.step(ahead * far_k, (0.0, 0.0), 0.0, (20.0, 0.0), 1_100_000_000)
+    assert cmd.p_coll == fly_one(ahead).p_coll
