@@ -219,6 +219,11 @@ class CorridorConfig(_Strict):
         default=-3.0, ge=-90.0, le=90.0, description="stereo counts on rays at or above this elevation (level frame)"
     )
     predict_s: float = Field(default=0.0, ge=0.0, description="moving obstacles are met where they will be, this far ahead (0: off)")
+    moving_slow_mps: float = Field(
+        default=0.0, ge=0.0,
+        description="with predict_s > 0: at most this speed while a moving obstacle is within moving_slow_range_m "
+                    "and not behind (the tracker reads walkers better from a slow vehicle, and it stops sooner); 0 = off")
+    moving_slow_range_m: float = Field(default=6.0, gt=0.0, description="see moving_slow_mps")
     track_bin_deg: float = Field(default=2.0, gt=0.0, le=30.0, description="bearing bins of the obstacle segments")
     track_range_m: float = Field(default=8.0, gt=0.0, description="farther points are not tracked")
     track_max_extent_m: float = Field(default=1.2, gt=0.0, description="wider segments are not tracked")

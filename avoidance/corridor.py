@@ -466,6 +466,11 @@ class CorridorPlanner:
                 v = min(v, max(0.0, 2.0 * safe_vel - speed))
         if av.arrival_gain_per_s > 0:
             v = min(v, av.arrival_gain_per_s * dist)
+        if cfg.moving_slow_mps > 0 and self._moving is not None and len(self._moving[0]):
+            mp = self._moving[0]
+            near = (np.hypot(mp[:, 0], mp[:, 1]) < cfg.moving_slow_range_m) & (mp[:, 0] > 0.0)
+            if near.any():
+                v = min(v, cfg.moving_slow_mps)
         return v
 
     def _retreat(self, pts: F64, yaw_rad: float, v: float) -> tuple[float | None, float]:

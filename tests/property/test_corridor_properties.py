@@ -364,3 +364,21 @@ def test_a_near_stereo_point_outlives_a_frame_that_no_longer_sees_it(
     pl.step(ahead, (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000, stereo_mask=np.ones(3, dtype=bool))
     cmd = pl.step(ahead * far_k, (0.0, 0.0), 0.0, (20.0, 0.0), 1_100_000_000)
     assert cmd.p_coll == fly_one(ahead).p_coll
+
+
+def test_a_walker_ahead_caps_the_speed_and_one_behind_does_not() -> None:
+    """``moving_slow_mps``: a moving point within ``moving_slow_range_m`` ahead caps the speed;
+    one behind the vehicle, or the option off, leaves the open-field speed."""
+    cfg = CC.model_copy(update={"predict_s": 2.5, "moving_slow_mps": 1.0, "moving_slow_range_m": 6.0})
+    walker = (np.array([[4.0, 3.0]]), np.array([[0.0, -1.2]]))  # ahead-right, walking left
+    behind = (np.array([[-3.0, 2.0]]), np.array([[0.0, -1.2]]))
+    empty = np.zeros((0, 2))
+
+    def speed(c: CorridorConfig, moving: tuple[np.ndarray, np.ndarray]) -> float:
+        return CorridorPlanner(c, AV, VIEW_HALF).step(empty, (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000,
+                                                       moving_fr=moving).speed_mps
+
+    assert speed(cfg, walker) == pytest.approx(1.0)
+    assert speed(cfg, behind) == pytest.approx(AV.v_max_mps)
+    assert speed(cfg.model_copy(update={"moving_slow_mps": 0.0}), behind) == pytest.approx(AV.v_max_mps)
+    assert speed(cfg.model_copy(update={"moving_slow_mps": 0.0}), walker) > 1.0
