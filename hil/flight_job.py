@@ -68,6 +68,13 @@ def run_flight_job(
             opts.progress = lambda frac: bar.update(task, completed=frac)
             result = fly(sc, opts)
     failures = judge(sc, result.record, result.summary)
+    if result.record is not None and not sc.pass_criteria.expect_failsafe:
+        # a stack that died in the air is a failure even where the vehicle, left to the
+        # autopilot's failsafe, met the other criteria (hover: the goal is the start)
+        from hil.campaign.matrix import check_no_crash
+
+        log = out_dir / "stack.log"
+        failures += check_no_crash(result.record, log.read_text(errors="replace") if log.exists() else "")
     if result.record is not None:
         from hil.report import format_summary, summarize, write_report
 
