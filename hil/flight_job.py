@@ -68,9 +68,11 @@ def run_flight_job(
             opts.progress = lambda frac: bar.update(task, completed=frac)
             result = fly(sc, opts)
     failures = judge(sc, result.record, result.summary)
-    if result.record is not None and not sc.pass_criteria.expect_failsafe:
+    killed_on_purpose = any(f.kind in ("kill_stack", "hang_stack") for f in sc.faults)
+    if result.record is not None and not sc.pass_criteria.expect_failsafe and not killed_on_purpose:
         # a stack that died in the air is a failure even where the vehicle, left to the
-        # autopilot's failsafe, met the other criteria (hover: the goal is the start)
+        # autopilot's failsafe, met the other criteria (hover: the goal is the start); a
+        # scenario that kills or hangs the stack itself judges that by its own criteria
         from hil.campaign.matrix import check_no_crash
 
         log = out_dir / "stack.log"
