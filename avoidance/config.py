@@ -244,6 +244,13 @@ class CorridorConfig(_Strict):
         description="remembered points within memory_edge_range_m in the outer band of this width at each side of "
                     "the view are kept (the network reads near surfaces there far); 0 = off")
     memory_edge_range_m: float = Field(default=1.5, ge=0.0, description="see memory_edge_deg")
+    memory_sticky_m: float = Field(
+        default=0.0, ge=0.0,
+        description="a remembered point nearer than this, in a cell the last frames saw in at least "
+                    "memory_sticky_frames of them, is kept until memory_s even in view (a static obstacle does "
+                    "not vanish when it comes near; the network loses a beam under the cameras there); 0 = off")
+    memory_sticky_frames: int = Field(default=3, ge=1, description="see memory_sticky_m")
+    memory_sticky_cell_m: float = Field(default=0.25, gt=0.0, description="see memory_sticky_m")
     memory_stereo_range_m: float = Field(
         default=0.0, ge=0.0,
         description="remembered confirmed-stereo points nearer than this are kept until memory_s even in view "

@@ -240,6 +240,7 @@ class CorridorPlanner:
     _mem_ne: F64 = field(default_factory=lambda: np.zeros((0, 2)))  # remembered points, NED (north, east)
     _mem_t: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # their capture ns
     _mem_stereo: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, dtype=bool))  # measured by stereo
+    _cell_hist: list[tuple[int, NDArray[np.int64]]] = field(default_factory=list)  # (t, occupied cells) per frame
     _moving: tuple[F64, F64] | None = None  # this frame's moving points and their velocities (body frame)
 
     def _free(self, pts: F64, headings: F64, radius: float) -> F64:
@@ -289,6 +290,8 @@ class CorridorPlanner:
             edge = (bearing >= self.view_half_rad - math.radians(self.cfg.memory_edge_deg)) & (
                 rng < self.cfg.memory_edge_range_m)
             in_view &= ~edge
+        if self.cfg.memory_sticky_m > 0:
+            in_view &= ~self._sticky(old, rng, horizon)
         if self.cfg.memory_stereo_range_m > 0:
             # a surface stereo measured stays for memory_s when near: nearer than ~1 m a beam
             # under the cameras drops below the stereo cut and a post leaves the overlap, and
@@ -298,9 +301,40 @@ class CorridorPlanner:
         ne = np.stack([n0 + pts_fr[:, 0] * c - pts_fr[:, 1] * s, e0 + pts_fr[:, 0] * s + pts_fr[:, 1] * c], axis=1)
         self._mem_ne = np.concatenate([old[blind], ne])
         self._mem_t = np.concatenate([old_t[blind], np.full(len(ne), t_ns, dtype=np.int64)])
+        if self.cfg.memory_sticky_m > 0:
+            self._note_cells(ne, position_ne, t_ns)
         new_st = np.zeros(len(ne), dtype=bool) if stereo is None else np.asarray(stereo, dtype=bool)
         self._mem_stereo = np.concatenate([old_st[blind], new_st])
         return np.stack([fwd[blind], right[blind]], axis=1)
+
+    def _cell_keys(self, ne: F64) -> NDArray[np.int64]:
+        cells = np.floor(ne / self.cfg.memory_sticky_cell_m).astype(np.int64)
+        return np.asarray((cells[:, 0] + (1 << 20)) * (1 << 21) + (cells[:, 1] + (1 << 20)), dtype=np.int64)
+
+    def _sticky(self, old_ne: F64, rng: F64, horizon_ns: int) -> NDArray[np.bool_]:
+        """The remembered points nearer than ``memory_sticky_m`` whose cell (NED, of
+        ``memory_sticky_cell_m``) at least ``memory_sticky_frames`` earlier frames within
+        ``memory_s`` had points in: a surface seen again and again where it stands, not a
+        flicker."""
+        cfg = self.cfg
+        out = np.zeros(len(old_ne), dtype=bool)
+        self._cell_hist = [(t, k) for t, k in self._cell_hist if t > horizon_ns]
+        near = rng < cfg.memory_sticky_m
+        if not near.any() or not self._cell_hist:
+            return out
+        key = self._cell_keys(old_ne[near])
+        hits = np.zeros(len(key), dtype=np.int64)
+        for _, keys in self._cell_hist:
+            hits += np.isin(key, keys)
+        out[np.flatnonzero(near)] = hits >= cfg.memory_sticky_frames
+        return out
+
+    def _note_cells(self, ne: F64, position_ne: tuple[float, float], t_ns: int) -> None:
+        """This frame's occupied cells near the vehicle, for :meth:`_sticky`."""
+        cfg = self.cfg
+        d = np.hypot(ne[:, 0] - position_ne[0], ne[:, 1] - position_ne[1])
+        zone = d < cfg.memory_sticky_m + 2.0 * cfg.memory_sticky_cell_m
+        self._cell_hist.append((t_ns, np.unique(self._cell_keys(ne[zone]))))
 
     def step(
         self,

@@ -382,3 +382,37 @@ def test_a_walker_ahead_caps_the_speed_and_one_behind_does_not() -> None:
     assert speed(cfg, behind) == pytest.approx(AV.v_max_mps)
     assert speed(cfg.model_copy(update={"moving_slow_mps": 0.0}), behind) == pytest.approx(AV.v_max_mps)
     assert speed(cfg.model_copy(update={"moving_slow_mps": 0.0}), walker) > 1.0
+
+
+@FAST
+@given(st.floats(0.5, 1.1), st.floats(-40.0, 40.0), st.integers(3, 8))
+def test_a_near_surface_seen_again_and_again_does_not_vanish_when_the_frame_loses_it(
+    range_m: float, bearing_deg: float, n_frames: int
+) -> None:
+    """``memory_sticky_m``: a beam seen where it stands in ``n_frames`` frames, then missing from
+    the frame (the network reads it as the ground), still blocks the corridor it lies in; a
+    point seen in one frame only (a flicker) is forgotten, and so is everything with the
+    option off."""
+    b = math.radians(bearing_deg)
+    beam = np.array([[range_m * math.cos(b), range_m * math.sin(b) + dy] for dy in (-0.05, 0.0, 0.05)])
+    on = CC.model_copy(update={"memory_sticky_m": 1.2, "memory_sticky_frames": 3})
+    empty = np.zeros((0, 2))
+
+    def after(cfg: CorridorConfig, frames: int) -> CorridorPlanner:
+        pl = CorridorPlanner(cfg, AV, VIEW_HALF)
+        t = 1_000_000_000
+        for _ in range(frames):
+            pl.step(beam, (0.0, 0.0), 0.0, (20.0, 0.0), t)
+            t += 100_000_000
+        pl.step(empty, (0.0, 0.0), 0.0, (20.0, 0.0), t)
+        return pl
+
+    kept = after(on, n_frames)
+    assert len(kept._mem_ne) >= 3 and np.min(np.hypot(kept._mem_ne[:, 0], kept._mem_ne[:, 1])) < range_m + 0.06
+    assert len(after(on, 1)._mem_ne) == 0
+    assert len(after(CC.model_copy(update={"memory_sticky_m": 0.0}), n_frames)._mem_ne) == 0
+    # the kept surface blocks as the seen one did
+    t_next = 1_000_000_000 + (n_frames + 1) * 100_000_000
+    cmd = kept.step(empty, (0.0, 0.0), 0.0, (20.0, 0.0), t_next)
+    seen = CorridorPlanner(on, AV, VIEW_HALF).step(beam, (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000)
+    assert cmd.p_coll >= seen.p_coll
