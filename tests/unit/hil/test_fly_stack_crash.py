@@ -9,9 +9,11 @@ from pathlib import Path
 
 from hil.flight_job import run_flight_job
 
-# the real stack, killed 8 s (wall clock) after it starts: connected and flying by then
+# the real stack, which dies (exit 1) the moment it enters the FLY phase: in the air, whatever
+# the machine's speed
 _DIES_IN_THE_AIR = (
-    f"{sys.executable} -c \"import os, sys, threading; threading.Timer(8.0, lambda: os._exit(1)).start(); "
+    f"{sys.executable} -c \"import os, sys; import avoidance.app as a; enter = a.StackApp._enter; "
+    "a.StackApp._enter = lambda self, ph, t: os._exit(1) if ph is a.Phase.FLY else enter(self, ph, t); "
     "from avoidance.__main__ import run; sys.exit(run())\""
 )
 
