@@ -23,6 +23,11 @@ HERE = Path(__file__).parent
 FLIGHTS = 3
 STARTUP_S = 60.0  # spawn workers import the harness; the machine may be busy
 GONE_S = 10.0  # _stop_pool gives the workers 10 s, a stack takes ~1 s to stop
+#: the campaign starts as from a terminal, SIGINT at its default whatever this test inherited: a
+#: shell without job control starts background jobs with SIGINT ignored, exec keeps that, and the
+#: campaign rightly leaves an ignored SIGINT ignored (hil/campaign/execute.py)
+AS_FROM_A_TERMINAL = ("import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+                      "os.execv(sys.executable, [sys.executable, *sys.argv[1:]])")
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 
@@ -52,7 +57,7 @@ def test_a_signalled_campaign_takes_its_workers_and_stacks_down(tmp_path: Path, 
                                                                 group: bool) -> None:
     out = tmp_path / "camp"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (str(HERE), os.environ.get("PYTHONPATH")) if p))
-    cmd = [sys.executable, str(HERE / "signal_flights.py"), "forest_25x25", "--flights", str(FLIGHTS),
+    cmd = [sys.executable, "-c", AS_FROM_A_TERMINAL, str(HERE / "signal_flights.py"), "forest_25x25", "--flights", str(FLIGHTS),
            "--no-baselines", "--workers", "2", "--quiet", "--out", str(out)]
     out.mkdir()
     (out / "campaign.json").write_text("{}\n")  # an earlier run's summary: must not outlive this one
