@@ -218,6 +218,19 @@ class CorridorConfig(_Strict):
     stereo_min_elevation_deg: float = Field(
         default=-3.0, ge=-90.0, le=90.0, description="stereo counts on rays at or above this elevation (level frame)"
     )
+    motion_stereo_max_m: float = Field(
+        default=0.0, ge=0.0,
+        description="depth from the vehicle's own motion (avoidance/motion_stereo.py: one camera, an earlier frame, "
+                    "the estimated pose between them) nearer than this and than the refined depth wins, as stereo "
+                    "does in the overlap; 0 = off")
+    motion_min_baseline_m: float = Field(default=0.25, gt=0.0, description="the earlier frame is at least this far away")
+    motion_max_age_s: float = Field(default=0.6, gt=0.0, description="and at most this old")
+    motion_min_elevation_deg: float = Field(
+        default=-60.0, ge=-90.0, le=90.0, description="motion depth counts on rays at or above this elevation (level frame)"
+    )
+    motion_planes: int = Field(default=48, ge=8, le=256, description="depths of the plane sweep (uniform in 1/z, 0.3-8 m)")
+    motion_min_parallax_px: float = Field(default=4.0, gt=0.0, description="a pixel must move this far across the sweep")
+    motion_work_width_px: int = Field(default=160, ge=32, description="frames wider are swept shrunk to about this width")
     predict_s: float = Field(default=0.0, ge=0.0, description="moving obstacles are met where they will be, this far ahead (0: off)")
     moving_slow_mps: float = Field(
         default=0.0, ge=0.0,

@@ -37,6 +37,12 @@ from avoidance.command import (
 from avoidance.config import StackConfig
 from avoidance.corridor import CameraRays, CorridorPlanner, level_rotation, points_from_depth
 from avoidance.mono import MonoDepthEstimator
+from avoidance.motion_stereo import (
+    SweepParams,
+    motion_depth_at_work_size,
+    relative_camera_pose,
+    rotation_ned_flu,
+)
 from avoidance.refine import ScaleOffsetFilter, UpdateResult, reliable_points, stereo_pixels
 from avoidance.stereo import StereoDepth
 from avoidance.superpixels import Superpixels
@@ -144,6 +150,8 @@ class AvoidancePipeline:
         )
         self._stereo_prev_ne: F64 = np.zeros((0, 2))  # last frame's stereo points (NED), to confirm
         self.tracker = MotionTracker(cfg.corridor)
+        #: earlier frames for the motion depth: (t_ns, position NED, R_ned_flu, images)
+        self._motion_hist: list[tuple[int, F64, F64, dict[int, U8]]] = []
 
     def _geometry(self, width: int, height: int) -> _Geometry:
         key = (width, height)
@@ -234,7 +242,7 @@ class AvoidancePipeline:
         if self.corridor is not None:
             vel = None if velocity_ned_mps is None else (velocity_ned_mps[0], velocity_ned_mps[1])
             sp, delta_t, delta_v, p_frame = self._corridor_step(per, position_ned_m, yaw_rad, goal_ne_m, t_ns, vel,
-                                                                tilt_rad)
+                                                                tilt_rad, rgb)
         else:
             delta_t, delta_v, p_frame = fuse(per.commands)
             sp = self.heading.step(delta_t, delta_v, p_frame, position_ned_m, yaw_rad, goal_ne_m, t_ns)
@@ -274,6 +282,59 @@ class AvoidancePipeline:
         if not use.any():
             return None
         return np.where(use, sub_f, np.inf).astype(np.float32)
+
+    def _motion_depths(
+        self,
+        rgb: Mapping[int, U8] | None,
+        refined: Mapping[int, F32],
+        geo: _Geometry,
+        position_ned_m: tuple[float, float, float],
+        yaw_rad: float,
+        tilt_rad: tuple[float, float] | None,
+        t_ns: int,
+        level: F64 | None,
+    ) -> dict[int, F32]:
+        """Per camera, the motion depth (avoidance/motion_stereo.py) where it measured something
+        nearer than the refined depth, up to ``corridor.motion_stereo_max_m``, on rays at or above
+        ``corridor.motion_min_elevation_deg``, decimated like the camera's rays; +inf elsewhere.
+        Empty with the option off, with no earlier frame far enough and recent enough, or with a
+        camera that is not pinhole. This frame joins the history."""
+        cc = self.cfg.corridor
+        if cc.motion_stereo_max_m <= 0 or not rgb:
+            return {}
+        roll, pitch = (0.0, 0.0) if tilt_rad is None else tilt_rad
+        p_cur = np.asarray(position_ned_m, dtype=np.float64)
+        r_cur = rotation_ned_flu(yaw_rad, roll, pitch)
+        max_age_ns = int(cc.motion_max_age_s * 1e9)
+        hist = [hh for hh in self._motion_hist if 0 < t_ns - hh[0] <= max_age_ns]
+        self._motion_hist = [*hist, (t_ns, p_cur, r_cur, {c: np.array(im) for c, im in rgb.items()})]
+        # the most recent earlier frame far enough away
+        ref = next((hh for hh in reversed(hist) if np.linalg.norm(p_cur - hh[1]) >= cc.motion_min_baseline_m), None)
+        if ref is None:
+            return {}
+        params = SweepParams(n_planes=cc.motion_planes, min_parallax_px=cc.motion_min_parallax_px)
+        out: dict[int, F32] = {}
+        for c, img in rgb.items():
+            cam = geo.calib.camera(c)
+            prev = ref[3].get(c)
+            if prev is None or prev.shape != img.shape or not cam.is_pinhole:
+                continue
+            r, t = relative_camera_pose(r_cur, p_cur, ref[2], ref[1], cam.R_body_camera, cam.t_body_camera)
+            z = motion_depth_at_work_size(img, prev, cam.K, r, t, params, cc.motion_work_width_px)
+            d = refined.get(c)
+            if d is None or d.shape != z.shape:
+                continue
+            floor = stereo_floor(d, z, cc.motion_stereo_max_m, cc.stereo_window_px, cc.stereo_min_valid)
+            rays = geo.rays[c]
+            h, w = rays.rays_flu.shape[:2]
+            sub_d = d[:: rays.stride, :: rays.stride][:h, :w]
+            sub_f = floor[:: rays.stride, :: rays.stride][:h, :w]
+            rr = rays.rays_flu if level is None else rays.rays_flu @ level.T
+            above = rr[..., 2] >= math.tan(math.radians(cc.motion_min_elevation_deg)) * np.hypot(rr[..., 0], rr[..., 1])
+            use = above & (sub_f < sub_d)
+            if use.any():
+                out[c] = np.where(use, sub_f, np.inf).astype(np.float32)
+        return out
 
     def _confirmed_stereo(self, pts_fr: F64, n: float, e: float, yaw: float) -> F64:
         """The stereo points that a stereo point of the previous frame confirms (within
@@ -317,6 +378,7 @@ class AvoidancePipeline:
         t_ns: int,
         velocity_ne_mps: tuple[float, float] | None,
         tilt_rad: tuple[float, float] | None,
+        rgb: Mapping[int, U8] | None = None,
     ) -> tuple[Setpoint, float, float, float]:
         """The corridor law (avoidance/corridor.py) on the refined depth, plus the altitude
         hold and the goal test shared with the paper's law."""
@@ -338,6 +400,14 @@ class AvoidancePipeline:
                 if sd is not None:
                     rays1 = CameraRays(geo.rays[c].rays_flu, geo.rays[c].origin_flu_m, 1)
                     st_pts.append(points_from_depth(sd, rays1, alt, self.cfg.corridor, level))
+            for c, md in self._motion_depths(rgb, per.refined_m, geo, position_ned_m, yaw_rad, tilt_rad, t_ns, level).items():
+                rays1 = CameraRays(geo.rays[c].rays_flu, geo.rays[c].origin_flu_m, 1)
+                mp = points_from_depth(md, rays1, alt, self.cfg.corridor, level)
+                st_pts.append(mp)
+                if log.isEnabledFor(logging.DEBUG) and len(mp):
+                    near = mp[np.argsort(np.hypot(mp[:, 0], mp[:, 1]))[:3]]
+                    log.debug("corridor motion cam=%d points=%d nearest (fwd, right) m: %s", c, len(mp),
+                              np.round(near, 2).tolist())
             n_mono = len(pts)
             if self.cfg.corridor.stereo_max_m > 0:
                 conf = self._confirmed_stereo(np.concatenate(st_pts) if st_pts else np.zeros((0, 2)), n, e, yaw_rad)
