@@ -231,6 +231,10 @@ class CorridorConfig(_Strict):
     motion_planes: int = Field(default=48, ge=8, le=256, description="depths of the plane sweep (uniform in 1/z, 0.3-8 m)")
     motion_min_parallax_px: float = Field(default=4.0, gt=0.0, description="a pixel must move this far across the sweep")
     motion_work_width_px: int = Field(default=160, ge=32, description="frames wider are swept shrunk to about this width")
+    motion_agree: float = Field(
+        default=0.0, ge=0.0, lt=1.0,
+        description="motion depth counts only where a second sweep, against another earlier frame, agrees within "
+                    "this share (wrong matches land elsewhere from another baseline); 0 = one sweep")
     predict_s: float = Field(default=0.0, ge=0.0, description="moving obstacles are met where they will be, this far ahead (0: off)")
     moving_slow_mps: float = Field(
         default=0.0, ge=0.0,

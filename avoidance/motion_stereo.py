@@ -127,6 +127,16 @@ def plane_sweep_depth(cur: U8, prev: U8, k: F64, r: F64, t: F64, params: SweepPa
     return np.where(ok, depth, np.nan).astype(np.float32)
 
 
+def agreeing_depth(z1: F32, z2: F32, tol: float) -> F32:
+    """``z1`` where a second sweep against another earlier frame, ``z2``, agrees within ``tol``
+    (relative); NaN elsewhere. A wrong match (a thin trunk against the sky, a repeated bark
+    pattern, an error of the estimated pose) lands at another depth from another baseline; a
+    surface does not."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ok = np.isfinite(z1) & np.isfinite(z2) & (np.abs(z1 / z2 - 1.0) <= tol)
+    return np.where(ok, z1, np.nan).astype(np.float32)
+
+
 def _grey(img: NDArray[np.uint8]) -> F32:
     g = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) if img.ndim == 3 else img
     return np.asarray(g, dtype=np.float32)

@@ -39,6 +39,7 @@ from avoidance.corridor import CameraRays, CorridorPlanner, level_rotation, poin
 from avoidance.mono import MonoDepthEstimator
 from avoidance.motion_stereo import (
     SweepParams,
+    agreeing_depth,
     motion_depth_at_work_size,
     relative_camera_pose,
     rotation_ned_flu,
@@ -309,9 +310,17 @@ class AvoidancePipeline:
         hist = [hh for hh in self._motion_hist if 0 < t_ns - hh[0] <= max_age_ns]
         self._motion_hist = [*hist, (t_ns, p_cur, r_cur, {c: np.array(im) for c, im in rgb.items()})]
         # the most recent earlier frame far enough away
-        ref = next((hh for hh in reversed(hist) if np.linalg.norm(p_cur - hh[1]) >= cc.motion_min_baseline_m), None)
-        if ref is None:
+        far_enough = [hh for hh in reversed(hist) if np.linalg.norm(p_cur - hh[1]) >= cc.motion_min_baseline_m]
+        if not far_enough:
             return {}
+        ref = far_enough[0]
+        ref2 = None  # with motion_agree: a second earlier frame whose depth must agree
+        if cc.motion_agree > 0:
+            ref2 = far_enough[1] if len(far_enough) > 1 else next(
+                (hh for hh in reversed(hist) if hh is not ref
+                 and np.linalg.norm(p_cur - hh[1]) >= 0.4 * cc.motion_min_baseline_m), None)
+            if ref2 is None:
+                return {}
         params = SweepParams(n_planes=cc.motion_planes, min_parallax_px=cc.motion_min_parallax_px)
         out: dict[int, F32] = {}
         for c, img in rgb.items():
@@ -321,6 +330,13 @@ class AvoidancePipeline:
                 continue
             r, t = relative_camera_pose(r_cur, p_cur, ref[2], ref[1], cam.R_body_camera, cam.t_body_camera)
             z = motion_depth_at_work_size(img, prev, cam.K, r, t, params, cc.motion_work_width_px)
+            if ref2 is not None:
+                prev2 = ref2[3].get(c)
+                if prev2 is None or prev2.shape != img.shape:
+                    continue
+                r2, t2 = relative_camera_pose(r_cur, p_cur, ref2[2], ref2[1], cam.R_body_camera, cam.t_body_camera)
+                z = agreeing_depth(z, motion_depth_at_work_size(img, prev2, cam.K, r2, t2, params,
+                                                                cc.motion_work_width_px), cc.motion_agree)
             d = refined.get(c)
             if d is None or d.shape != z.shape:
                 continue

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from avoidance.motion_stereo import (
     SweepParams,
+    agreeing_depth,
     motion_depth_at_work_size,
     plane_sweep_depth,
     relative_camera_pose,
@@ -113,3 +114,17 @@ def test_ned_attitude_has_forward_north_at_zero_yaw_and_left_west() -> None:
     assert np.allclose(r90 @ [1, 0, 0], [0, 1, 0])  # yaw 90 deg: forward = east
     nose_up = rotation_ned_flu(0.0, 0.0, 0.2)
     assert (nose_up @ [1, 0, 0])[2] < 0  # pitch > 0 raises the nose (NED down < 0)
+
+
+def test_two_baselines_agree_on_a_surface_and_a_wrong_depth_is_dropped() -> None:
+    t1, t2 = np.array([0.25, 0.0, 0.0]), np.array([0.12, 0.05, 0.0])
+    cur, prev1 = _pair(2.0, t1, 5)
+    _, prev2 = _pair(2.0, t2, 5)
+    z1 = plane_sweep_depth(cur, prev1, K, np.eye(3), t1, SweepParams())
+    z2 = plane_sweep_depth(cur, prev2, K, np.eye(3), t2, SweepParams())
+    both = _interior(agreeing_depth(z1, z2, 0.15))
+    assert np.isfinite(both).mean() > 0.5
+    assert abs(float(np.nanmedian(both)) - 2.0) < 0.06
+    wrong = z2 * 0.7  # a sweep that put the surface 30 % nearer
+    assert np.isfinite(agreeing_depth(z1, wrong, 0.15)).mean() < 0.02  # only where z1 itself was off
+    assert np.isnan(agreeing_depth(z1, np.full_like(z1, np.nan), 0.15)).all()
