@@ -273,12 +273,21 @@ class AvoidancePipeline:
         cc = self.cfg.corridor
         if st is None or cc.stereo_max_m <= 0 or st.shape != d.shape:
             return None
-        floor = stereo_floor(d, st, cc.stereo_max_m, cc.stereo_window_px, cc.stereo_min_valid)
+        return self._nearer_than_refined(d, st, cc.stereo_max_m, cc.stereo_min_elevation_deg, rays, level)
+
+    def _nearer_than_refined(self, d: F32, measured: F32, max_m: float, min_elevation_deg: float,
+                             rays: CameraRays, level: F64 | None) -> F32 | None:
+        """Where a metric depth (the overlap's stereo, the motion depth) is nearer than the
+        refined depth ``d``, dense and under ``max_m`` (:func:`stereo_floor`), on rays at or
+        above ``min_elevation_deg`` in the level frame: that depth, decimated like ``rays``;
+        +inf elsewhere; None where nothing is."""
+        cc = self.cfg.corridor
+        floor = stereo_floor(d, measured, max_m, cc.stereo_window_px, cc.stereo_min_valid)
         h, w = rays.rays_flu.shape[:2]
         sub_d = d[:: rays.stride, :: rays.stride][:h, :w]
         sub_f = floor[:: rays.stride, :: rays.stride][:h, :w]
         r = rays.rays_flu if level is None else rays.rays_flu @ level.T
-        above = r[..., 2] >= math.tan(math.radians(cc.stereo_min_elevation_deg)) * np.hypot(r[..., 0], r[..., 1])
+        above = r[..., 2] >= math.tan(math.radians(min_elevation_deg)) * np.hypot(r[..., 0], r[..., 1])
         use = above & (sub_f < sub_d)
         if not use.any():
             return None
@@ -340,16 +349,10 @@ class AvoidancePipeline:
             d = refined.get(c)
             if d is None or d.shape != z.shape:
                 continue
-            floor = stereo_floor(d, z, cc.motion_stereo_max_m, cc.stereo_window_px, cc.stereo_min_valid)
-            rays = geo.rays[c]
-            h, w = rays.rays_flu.shape[:2]
-            sub_d = d[:: rays.stride, :: rays.stride][:h, :w]
-            sub_f = floor[:: rays.stride, :: rays.stride][:h, :w]
-            rr = rays.rays_flu if level is None else rays.rays_flu @ level.T
-            above = rr[..., 2] >= math.tan(math.radians(cc.motion_min_elevation_deg)) * np.hypot(rr[..., 0], rr[..., 1])
-            use = above & (sub_f < sub_d)
-            if use.any():
-                out[c] = np.where(use, sub_f, np.inf).astype(np.float32)
+            md = self._nearer_than_refined(d, z, cc.motion_stereo_max_m, cc.motion_min_elevation_deg, geo.rays[c],
+                                           level)
+            if md is not None:
+                out[c] = md
         return out
 
     def _confirmed_stereo(self, pts_fr: F64, n: float, e: float, yaw: float) -> F64:
