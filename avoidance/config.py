@@ -247,6 +247,12 @@ class CorridorConfig(_Strict):
                     "ahead of or beside the vehicle (a trunk passed beside is often nearer than its seen face: "
                     "slow enough to stop if it is); 0 = off")
     near_slow_min_mps: float = Field(default=0.4, ge=0.0, description="near_slow_gain never caps below this")
+    repel_range_m: float = Field(
+        default=0.0, ge=0.0,
+        description="while flying (not blocked), a surface nearer than this to the vehicle's centre, in any "
+                    "direction, pushes it away at up to repel_mps (the seen face of a trunk passed beside is "
+                    "farther than its side, and the vehicle drifts off its commanded course at low speed); 0 = off")
+    repel_mps: float = Field(default=0.3, ge=0.0, description="the push at the vehicle's own radius (0.35 m); linear to 0 at repel_range_m")
     track_bin_deg: float = Field(default=2.0, gt=0.0, le=30.0, description="bearing bins of the obstacle segments")
     track_range_m: float = Field(default=8.0, gt=0.0, description="farther points are not tracked")
     track_max_extent_m: float = Field(default=1.2, gt=0.0, description="wider segments are not tracked")

@@ -71,6 +71,8 @@ from avoidance.config import AvoidConfig, CorridorConfig
 F64 = NDArray[np.float64]
 log = logging.getLogger("avoidance")
 
+VEHICLE_RADIUS_M = 0.35  # arm + prop of the harness' quad_x_1200g, the disc the collision rule uses
+
 
 def wrap_pi(a: float) -> float:
     """Angle wrapped to [−π, π)."""
@@ -379,6 +381,8 @@ class CorridorPlanner:
         motion: float | None = None
         if blocked:
             motion, v = self._retreat(pts, yaw_rad, v)
+        elif cfg.repel_range_m > 0:
+            motion, v = self._repel(pts, yaw_rad, course, v)
         return CorridorCommand(course, v, self._p_coll(pts), chosen, free_course, blocked, int(pts.shape[0]),
                                motion)
 
@@ -522,6 +526,31 @@ class CorridorPlanner:
             return math.inf
         rng = np.sort(np.hypot(pts[beside, 0], pts[beside, 1]))[cfg.block_k - 1]
         return max(cfg.near_slow_min_mps, cfg.near_slow_gain * (float(rng) - cfg.radius_m))
+
+    def _repel(self, pts: F64, yaw_rad: float, course: float, v: float) -> tuple[float | None, float]:
+        """``repel_range_m``: the velocity (direction NED, speed) of the course at ``v`` plus a push
+        away from the nearest surface, when its ``block_k`` nearest points are nearer than
+        ``repel_range_m``: ``repel_mps`` at the vehicle's radius (0.35 m), linear to 0 at the range,
+        along the mean of their directions. (None, ``v``) when nothing is that near."""
+        cfg = self.cfg
+        if pts.shape[0] < cfg.block_k:
+            return None, v
+        rng = np.hypot(pts[:, 0], pts[:, 1])
+        d = float(np.partition(rng, cfg.block_k - 1)[cfg.block_k - 1])
+        near = rng <= d  # the block_k nearest and any as near (a mirrored scene, a mirrored push)
+        if d >= cfg.repel_range_m:
+            return None, v
+        body = VEHICLE_RADIUS_M  # arm + prop
+        push = cfg.repel_mps * float(np.clip((cfg.repel_range_m - d) / max(cfg.repel_range_m - body, 1e-6), 0.0, 1.0))
+        away = -pts[near] / np.maximum(rng[near], 1e-6)[:, None]  # body frame (fwd, right), unit
+        u = away.mean(axis=0)
+        n = float(np.hypot(u[0], u[1]))
+        if n < 1e-6:
+            return None, v
+        ang = yaw_rad + math.atan2(u[1], u[0])  # NED
+        vn = v * math.cos(course) + push * math.cos(ang)
+        ve = v * math.sin(course) + push * math.sin(ang)
+        return math.atan2(ve, vn), math.hypot(vn, ve)
 
     def _retreat(self, pts: F64, yaw_rad: float, v: float) -> tuple[float | None, float]:
         """Blocked: the direction (NED) and speed of backing off, or (None, ``v``) unchanged.

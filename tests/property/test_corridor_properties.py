@@ -462,3 +462,61 @@ def test_the_near_speed_cap_regression_trunk_beside_the_gap() -> None:
     on = CorridorPlanner(cfg, AV, VIEW_HALF).step(pts, (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000)
     assert off.speed_mps > 1.5
     assert on.speed_mps == pytest.approx(0.4)
+
+
+REPEL = {"repel_range_m": 0.9, "repel_mps": 0.3}
+
+
+@FAST
+@given(st.floats(0.45, 0.85), st.floats(40.0, 120.0), st.floats(0.02, 0.3), st.booleans())
+def test_a_surface_beside_pushes_the_vehicle_away_and_a_nearer_one_harder(
+    range_m: float, bearing_deg: float, closer_m: float, left: bool
+) -> None:
+    """``repel_range_m``: a trunk face beside the vehicle (40-120° off the nose), nearer than the
+    range, adds to the course's velocity a push away from it (the yaw and the course's speed are
+    those of the option off); the same face nearer pushes no less; the mirrored face gives the
+    mirrored push; beyond the range there is none."""
+    cfg = CC.model_copy(update=REPEL)
+    sgn = -1.0 if left else 1.0
+
+    def face(rng: float, s: float = 1.0) -> np.ndarray:
+        # a short arc of points on the face, all at rng from the vehicle
+        ang = math.radians(s * sgn * bearing_deg) + np.radians(np.linspace(-3.0, 3.0, 5))
+        return np.stack([rng * np.cos(ang), rng * np.sin(ang)], axis=1)
+
+    def velocity(pts: np.ndarray, c: CorridorConfig) -> tuple[np.ndarray, float, bool]:
+        k = CorridorPlanner(c, AV, VIEW_HALF).step(pts, (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000)
+        th = k.velocity_course_rad
+        return k.speed_mps * np.array([math.cos(th), math.sin(th)]), k.course_rad, k.blocked
+
+    def push(pts: np.ndarray) -> np.ndarray | None:
+        on, course_on, blocked = velocity(pts, cfg)
+        off, course_off, _ = velocity(pts, CC)
+        if blocked:
+            return None
+        assert course_on == course_off
+        return on - off  # (north = forward, east = right)
+
+    p1, p2 = push(face(range_m)), push(face(max(0.4, range_m - closer_m)))
+    if p1 is None or p2 is None:
+        return
+    away = -np.array([math.cos(math.radians(sgn * bearing_deg)), math.sin(math.radians(sgn * bearing_deg))])
+    assert float(p1 @ away) > 0.0
+    assert float(np.hypot(*p2)) >= float(np.hypot(*p1)) - 1e-9
+    m = push(face(range_m, -1.0))
+    if m is not None:
+        assert m == pytest.approx(p1 * np.array([1.0, -1.0]), abs=1e-9)
+    far = push(face(0.95))
+    assert far is None or float(np.hypot(*far)) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_push_is_repel_mps_at_the_vehicles_radius() -> None:
+    """The push's size: repel_mps with the nearest points at the vehicle's 0.35 m radius, half of
+    it halfway to repel_range_m, none from a single stray point (block_k = 2)."""
+    pl = CorridorPlanner(CC.model_copy(update=REPEL), AV, VIEW_HALF)
+    beside = np.array([[0.0, 0.35], [0.0, 0.35]])
+    motion, v = pl._repel(beside, 0.0, 0.0, 0.0)
+    assert v == pytest.approx(0.3) and motion == pytest.approx(-math.pi / 2)  # pushed left (west)
+    motion, v = pl._repel(np.array([[0.0, 0.625], [0.0, 0.625]]), 0.0, 0.0, 0.0)
+    assert v == pytest.approx(0.15)
+    assert pl._repel(np.array([[0.0, 0.35]]), 0.0, 0.0, 1.0) == (None, 1.0)
