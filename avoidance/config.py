@@ -241,12 +241,6 @@ class CorridorConfig(_Strict):
         description="with predict_s > 0: at most this speed while a moving obstacle is within moving_slow_range_m "
                     "and not behind (the tracker reads walkers better from a slow vehicle, and it stops sooner); 0 = off")
     moving_slow_range_m: float = Field(default=6.0, gt=0.0, description="see moving_slow_mps")
-    near_slow_gain: float = Field(
-        default=0.0, ge=0.0,
-        description="at most near_slow_gain x (d - radius_m) m/s, d the distance to the block_k-th nearest point "
-                    "ahead of or beside the vehicle (a trunk passed beside is often nearer than its seen face: "
-                    "slow enough to stop if it is); 0 = off")
-    near_slow_min_mps: float = Field(default=0.4, ge=0.0, description="near_slow_gain never caps below this")
     repel_range_m: float = Field(
         default=0.0, ge=0.0,
         description="while flying (not blocked), a surface nearer than this to the vehicle's centre, in any "

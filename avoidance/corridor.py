@@ -504,28 +504,12 @@ class CorridorPlanner:
                 v = min(v, max(0.0, 2.0 * safe_vel - speed))
         if av.arrival_gain_per_s > 0:
             v = min(v, av.arrival_gain_per_s * dist)
-        if cfg.near_slow_gain > 0:
-            v = min(v, self.near_speed(pts))
         if cfg.moving_slow_mps > 0 and self._moving is not None and len(self._moving[0]):
             mp = self._moving[0]
             near = (np.hypot(mp[:, 0], mp[:, 1]) < cfg.moving_slow_range_m) & (mp[:, 0] > 0.0)
             if near.any():
                 v = min(v, cfg.moving_slow_mps)
         return v
-
-    def near_speed(self, pts: F64) -> float:
-        """``near_slow_gain``: the speed cap from the nearest surface ahead of or beside the
-        vehicle (the ``block_k``-th nearest point not behind it), in any direction. The face of a
-        trunk seen from afar is not its side: passed beside, the trunk is nearer than its points
-        say, and the vehicle must be slow enough to stop once the side is seen."""
-        cfg = self.cfg
-        if not pts.size:
-            return math.inf
-        beside = pts[:, 0] > -cfg.radius_m
-        if int(beside.sum()) < cfg.block_k:
-            return math.inf
-        rng = np.sort(np.hypot(pts[beside, 0], pts[beside, 1]))[cfg.block_k - 1]
-        return max(cfg.near_slow_min_mps, cfg.near_slow_gain * (float(rng) - cfg.radius_m))
 
     def _repel(self, pts: F64, yaw_rad: float, course: float, v: float) -> tuple[float | None, float]:
         """``repel_range_m``: the velocity (direction NED, speed) of the course at ``v`` plus a push

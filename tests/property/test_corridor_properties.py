@@ -418,52 +418,6 @@ def test_a_near_surface_seen_again_and_again_does_not_vanish_when_the_frame_lose
     assert cmd.p_coll >= seen.p_coll
 
 
-@FAST
-@given(st.floats(0.7, 2.5), st.floats(-80.0, 80.0), st.floats(0.05, 0.6))
-def test_a_trunk_beside_the_path_caps_the_speed_and_a_nearer_one_never_allows_more(
-    range_m: float, bearing_deg: float, closer_m: float
-) -> None:
-    """``near_slow_gain``: a trunk ahead of or beside the vehicle, even outside the corridor it
-    flies, caps the speed at gain x (range - radius_m) (never below near_slow_min_mps); the same
-    trunk nearer never gets a higher speed; a trunk behind, or the option off, leaves the cap out."""
-    cfg = CC.model_copy(update={"near_slow_gain": 1.1, "near_slow_min_mps": 0.4})
-
-    def at(rng: float, brg_deg: float) -> np.ndarray:
-        b = math.radians(brg_deg)
-        return trunk_points(rng * math.cos(b), rng * math.sin(b), 0.15)
-
-    def speed(pts: np.ndarray, c: CorridorConfig = cfg) -> float:
-        return CorridorPlanner(c, AV, VIEW_HALF).step(pts, (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000).speed_mps
-
-    far, near = at(range_m, bearing_deg), at(max(0.5, range_m - closer_m), bearing_deg)
-    pl = CorridorPlanner(cfg, AV, VIEW_HALF)
-    assert pl.near_speed(near) <= pl.near_speed(far) + 1e-9
-    d2 = float(np.sort(np.hypot(far[:, 0], far[:, 1]))[cfg.block_k - 1])
-    cap = max(0.4, 1.1 * (d2 - cfg.radius_m))
-    assert pl.near_speed(far) == pytest.approx(cap)
-    cmd = pl.step(far, (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000)
-    v_far = cmd.speed_mps
-    if not cmd.blocked:  # blocked, it backs off at retreat_mps, whatever the cap
-        assert v_far <= cap + 1e-9
-    off = CC.model_copy(update={"near_slow_gain": 0.0})
-    assert speed(far, off) >= v_far - 1e-9
-    behind = at(range_m + 0.3, 180.0 - 0.1 * bearing_deg)  # wholly behind the disc
-    assert speed(behind) == pytest.approx(speed(behind, off))
-
-
-def test_the_near_speed_cap_regression_trunk_beside_the_gap() -> None:
-    """The forest_dense collision that motivated ``near_slow_gain`` (seed 102 field 7 of the
-    motion-depth variant, t = 17.9 s): a remembered trunk face at (0.37 m ahead, 0.56 m left),
-    just outside the 0.55 m corridor, and 2 m/s commanded past it; the trunk's side was 0.40 m
-    from the vehicle's centre. With the cap the command is the 0.4 m/s floor."""
-    pts = np.array([[0.37, -0.56], [0.38, -0.57], [0.39, -0.58]])
-    off = CorridorPlanner(CC, AV, VIEW_HALF).step(pts, (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000)
-    cfg = CC.model_copy(update={"near_slow_gain": 1.1, "near_slow_min_mps": 0.4})
-    on = CorridorPlanner(cfg, AV, VIEW_HALF).step(pts, (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000)
-    assert off.speed_mps > 1.5
-    assert on.speed_mps == pytest.approx(0.4)
-
-
 REPEL = {"repel_range_m": 0.9, "repel_mps": 0.3}
 
 
