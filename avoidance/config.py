@@ -264,7 +264,10 @@ class CorridorConfig(_Strict):
         description="crossing guard: a threat drifts less than this share of a static face's drift (a static face "
                     "read k times too far drifts k times its expected drift)")
     cross_persist: int = Field(default=3, ge=1, description="crossing guard: consecutive fits before a face is a threat")
-    cross_extend_m: float = Field(default=1.5, ge=0.0, description="crossing guard: the barrier reaches this far past the line of flight")
+    cross_extend_m: float = Field(
+        default=4.0, ge=0.0,
+        description="crossing guard: the barrier reaches this far past the line of flight (a walker at 1.5 m/s "
+                    "walks 3.75 m in the 2.5 s before contact, so racing it in front is blocked too)")
     cross_near_share: float = Field(
         default=0.5, gt=0.0, le=1.0,
         description="crossing guard: barriers also start on the face's bearing at shares of its read range down to "

@@ -23,7 +23,8 @@ the classic constant-bearing, decreasing-range rule.
    range closes faster than 0.3 m/s, and the face is nearer than ``cross_range_m``.
 4. **Answer: pass behind it.** A threat lays a barrier (NED points every ``cross_step_m``) from
    the face's nearest point, perpendicular to the vehicle's velocity, across the vehicle's line
-   of flight and ``cross_extend_m`` beyond it, kept for ``cross_hold_s``; since the range reads
+   of flight and ``cross_extend_m`` beyond it, kept for ``cross_hold_s`` (each track's last barrier
+   only: older ones lie across where the walker was, which is where the vehicle goes); since the range reads
    up to 1.5x far, three more such lines start on the same bearing at shares of the read range
    down to ``cross_near_share``. The walker comes from
    its own side of the line of flight and walks across it, so headings in front of it cross the
@@ -47,6 +48,7 @@ from avoidance.tracks import segments
 F64 = NDArray[np.float64]
 
 _MIN_CLOSING_MPS = 0.3  # a threat's range closes at least this fast
+_MIN_LINE_M = 1.0  # barrier lines start at least this far from the vehicle
 _MIN_SPEED_MPS = 0.5  # below this the vehicle's own drift says too little about bearings
 
 
@@ -57,6 +59,7 @@ class _BearingTrack:
     r: list[float] = field(default_factory=list)
     near_ne: tuple[float, float] = (0.0, 0.0)  # the face's nearest point when last seen
     flagged: int = 0  # consecutive fits that passed the test
+    ident: int = 0
 
 
 @dataclass
@@ -109,7 +112,8 @@ class CrossingGuard:
     def __init__(self, cfg: CorridorConfig) -> None:
         self.cfg = cfg
         self.tracks: list[_BearingTrack] = []
-        self.barriers: list[Barrier] = []
+        self.barriers: dict[int, Barrier] = {}  # per track: the last one laid
+        self._next_id = 0
         self.threats: list[tuple[float, float]] = []  # (azimuth, range) of this frame's threats
 
     def update(self, points_ne: F64, position_ne: tuple[float, float], t_ns: int,
@@ -125,14 +129,14 @@ class CrossingGuard:
                     tr.flagged += 1
                     if tr.flagged >= cfg.cross_persist:
                         self.threats.append((tr.az[-1], tr.r[-1]))
-                        self.barriers.append(Barrier(self._barrier(tr.near_ne, position_ne, velocity_ne),
-                                                     t_ns + int(cfg.cross_hold_s * 1e9)))
+                        self.barriers[tr.ident] = Barrier(self._barrier(tr.near_ne, position_ne, velocity_ne),
+                                                          t_ns + int(cfg.cross_hold_s * 1e9))
                 elif tr.t_s[-1] == t_s:
                     tr.flagged = 0
-        self.barriers = [b for b in self.barriers if b.until_ns > t_ns]
+        self.barriers = {k: b for k, b in self.barriers.items() if b.until_ns > t_ns}
         if not self.barriers:
             return np.zeros((0, 2))
-        return np.concatenate([b.points_ne for b in self.barriers])
+        return np.concatenate([b.points_ne for b in self.barriers.values()])
 
     def _associate(self, fs: list[tuple[float, float, F64]], t_s: float) -> None:
         cfg = self.cfg
@@ -161,7 +165,8 @@ class CrossingGuard:
             tr.t_s, tr.az, tr.r = [tr.t_s[i] for i in keep], [tr.az[i] for i in keep], [tr.r[i] for i in keep]
         for fi, (a, r, p) in enumerate(fs):
             if fi not in used_f:
-                self.tracks.append(_BearingTrack([t_s], [a], [r], (float(p[0]), float(p[1]))))
+                self._next_id += 1
+                self.tracks.append(_BearingTrack([t_s], [a], [r], (float(p[0]), float(p[1])), ident=self._next_id))
 
     def _test(self, tr: _BearingTrack, velocity_ne: tuple[float, float]) -> bool:
         """The collision-course test on a track's last ``cross_window_s``."""
@@ -189,8 +194,10 @@ class CrossingGuard:
         out = []
         for share in np.linspace(cfg.cross_near_share, 1.0, 4):
             p = share * (np.asarray(near_ne, dtype=np.float64) - x)  # the face where it would be, read too far
+            if float(np.hypot(*p)) < _MIN_LINE_M:
+                continue  # a line through the vehicle itself would only stop it in the walker's way
             off = float(np.dot(p, lat))  # its offset from the line of flight (+: left)
             s = np.arange(0.0, abs(off) + cfg.cross_extend_m + 1e-9, cfg.cross_step_m)
             toward = -math.copysign(1.0, off) if off != 0 else 1.0
             out.append(x[None, :] + p[None, :] + (toward * s)[:, None] * lat[None, :])
-        return np.concatenate(out)
+        return np.concatenate(out) if out else np.zeros((0, 2))
