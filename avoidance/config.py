@@ -253,6 +253,10 @@ class CorridorConfig(_Strict):
                     "closes is a walker on a collision course; a barrier across the line of flight in front of it "
                     "is kept this long, so the law passes behind it; 0 = off")
     cross_range_m: float = Field(default=7.0, gt=0.0, description="crossing guard: faces read nearer than this")
+    cross_min_range_m: float = Field(
+        default=0.0, ge=0.0, description="crossing guard: and not nearer than this (nearer, it cannot pass behind)")
+    cross_min_line_m: float = Field(
+        default=1.0, ge=0.0, description="crossing guard: barrier lines starting nearer than this are left out")
     cross_window_s: float = Field(default=0.6, gt=0.0, description="crossing guard: bearing and range slopes over this window")
     cross_min_hits: int = Field(default=4, ge=3, description="crossing guard: faces a fit needs")
     cross_az_gate_deg: float = Field(default=5.0, gt=0.0, description="crossing guard: a face continues a track this near in bearing")

@@ -20,13 +20,15 @@ the classic constant-bearing, decreasing-range rule.
    from the vehicle's velocity and the face's read range. A track is a threat after
    ``cross_persist`` fits in a row where: the expected drift is at least ``cross_min_drift_dps``,
    the measured drift is less than ``cross_ratio`` of it (signed: inward counts as less), the
-   range closes faster than 0.3 m/s, and the face is nearer than ``cross_range_m``.
+   range closes faster than 0.3 m/s, and the face reads between ``cross_min_range_m`` and
+   ``cross_range_m`` (nearer, a turn behind it is no longer possible and a barrier would only
+   stop the vehicle in the walker's line).
 4. **Answer: pass behind it.** A threat lays a barrier (NED points every ``cross_step_m``) from
    the face's nearest point, perpendicular to the vehicle's velocity, across the vehicle's line
    of flight and ``cross_extend_m`` beyond it, kept for ``cross_hold_s`` (each track's last barrier
    only: older ones lie across where the walker was, which is where the vehicle goes); since the range reads
    up to 1.5x far, three more such lines start on the same bearing at shares of the read range
-   down to ``cross_near_share``. The walker comes from
+   down to ``cross_near_share`` (lines starting nearer than ``cross_min_line_m`` are left out). The walker comes from
    its own side of the line of flight and walks across it, so headings in front of it cross the
    barrier and headings behind it do not; the corridor law then picks one behind it, and brakes
    only if it cannot turn there. Stopping in the walker's line did not pay (docs/stack.md).
@@ -48,7 +50,6 @@ from avoidance.tracks import segments
 F64 = NDArray[np.float64]
 
 _MIN_CLOSING_MPS = 0.3  # a threat's range closes at least this fast
-_MIN_LINE_M = 1.0  # barrier lines start at least this far from the vehicle
 _MIN_SPEED_MPS = 0.5  # below this the vehicle's own drift says too little about bearings
 
 
@@ -171,7 +172,7 @@ class CrossingGuard:
     def _test(self, tr: _BearingTrack, velocity_ne: tuple[float, float]) -> bool:
         """The collision-course test on a track's last ``cross_window_s``."""
         cfg = self.cfg
-        if len(tr.t_s) < cfg.cross_min_hits or tr.r[-1] > cfg.cross_range_m:
+        if len(tr.t_s) < cfg.cross_min_hits or not cfg.cross_min_range_m <= tr.r[-1] <= cfg.cross_range_m:
             return False
         t, az, r = np.asarray(tr.t_s), np.asarray(tr.az), np.asarray(tr.r)
         if t[-1] - t[0] < 0.5 * cfg.cross_window_s:
@@ -194,7 +195,7 @@ class CrossingGuard:
         out = []
         for share in np.linspace(cfg.cross_near_share, 1.0, 4):
             p = share * (np.asarray(near_ne, dtype=np.float64) - x)  # the face where it would be, read too far
-            if float(np.hypot(*p)) < _MIN_LINE_M:
+            if float(np.hypot(*p)) < cfg.cross_min_line_m:
                 continue  # a line through the vehicle itself would only stop it in the walker's way
             off = float(np.dot(p, lat))  # its offset from the line of flight (+: left)
             s = np.arange(0.0, abs(off) + cfg.cross_extend_m + 1e-9, cfg.cross_step_m)
