@@ -9,8 +9,8 @@ range misread by k only divides that drift by k. A face whose bearing holds (or 
 way) while a static one would visibly drift, and whose range closes, is on a collision course:
 the classic constant-bearing, decreasing-range rule.
 
-1. **Faces.** This frame's points (NED) are split by bearing into the visible faces of objects
-   (:func:`avoidance.tracks.segments`); faces wider than ``track_max_extent_m`` (walls, merged
+1. **Faces.** This frame's points (NED) within ``cross_range_m`` are split by bearing into the
+   visible faces of objects (:func:`avoidance.tracks.segments`); faces wider than ``track_max_extent_m`` (walls, merged
    trunks) are left out. A face is its median azimuth and its nearest range.
 2. **Tracks in bearing.** Each face continues the nearest track (in azimuth) within
    ``cross_az_gate_deg`` whose last range lies within ``cross_range_gate`` (relative); tracks
@@ -72,7 +72,7 @@ class Barrier:
 def faces(points_ne: F64, position_ne: tuple[float, float], cfg: CorridorConfig) -> list[tuple[float, float, F64]]:
     """This frame's faces narrower than ``track_max_extent_m``: (median azimuth [rad], nearest
     range [m], nearest point NED)."""
-    lab, n = segments(points_ne, position_ne, cfg)
+    lab, n = segments(points_ne, position_ne, cfg.model_copy(update={"track_range_m": cfg.cross_range_m}))
     out: list[tuple[float, float, F64]] = []
     if n == 0:
         return out
