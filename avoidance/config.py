@@ -247,36 +247,6 @@ class CorridorConfig(_Strict):
                     "direction, pushes it away at up to repel_mps (the seen face of a trunk passed beside is "
                     "farther than its side, and the vehicle drifts off its commanded course at low speed); 0 = off")
     repel_mps: float = Field(default=0.3, ge=0.0, description="the push at the vehicle's own radius (0.35 m); linear to 0 at repel_range_m")
-    cross_hold_s: float = Field(
-        default=0.0, ge=0.0,
-        description="crossing guard (avoidance/crossing.py): a narrow face whose bearing holds while its range "
-                    "closes is a walker on a collision course; a barrier across the line of flight in front of it "
-                    "is kept this long, so the law passes behind it; 0 = off")
-    cross_range_m: float = Field(default=7.0, gt=0.0, description="crossing guard: faces read nearer than this")
-    cross_min_range_m: float = Field(
-        default=0.0, ge=0.0, description="crossing guard: and not nearer than this (nearer, it cannot pass behind)")
-    cross_min_line_m: float = Field(
-        default=1.0, ge=0.0, description="crossing guard: barrier lines starting nearer than this are left out")
-    cross_window_s: float = Field(default=0.6, gt=0.0, description="crossing guard: bearing and range slopes over this window")
-    cross_min_hits: int = Field(default=4, ge=3, description="crossing guard: faces a fit needs")
-    cross_az_gate_deg: float = Field(default=5.0, gt=0.0, description="crossing guard: a face continues a track this near in bearing")
-    cross_range_gate: float = Field(default=0.35, gt=0.0, description="crossing guard: and this near in range (relative)")
-    cross_min_drift_dps: float = Field(
-        default=5.0, ge=0.0, description="crossing guard: only where a static face would drift at least this fast")
-    cross_ratio: float = Field(
-        default=0.4, lt=1.0,
-        description="crossing guard: a threat drifts less than this share of a static face's drift (a static face "
-                    "read k times too far drifts k times its expected drift)")
-    cross_persist: int = Field(default=3, ge=1, description="crossing guard: consecutive fits before a face is a threat")
-    cross_extend_m: float = Field(
-        default=4.0, ge=0.0,
-        description="crossing guard: the barrier reaches this far past the line of flight (a walker at 1.5 m/s "
-                    "walks 3.75 m in the 2.5 s before contact, so racing it in front is blocked too)")
-    cross_near_share: float = Field(
-        default=0.5, gt=0.0, le=1.0,
-        description="crossing guard: barriers also start on the face's bearing at shares of its read range down to "
-                    "this (the network reads people up to 1.5x too far)")
-    cross_step_m: float = Field(default=0.25, gt=0.0, description="crossing guard: spacing of the barrier's points")
     track_bin_deg: float = Field(default=2.0, gt=0.0, le=30.0, description="bearing bins of the obstacle segments")
     track_range_m: float = Field(default=8.0, gt=0.0, description="farther points are not tracked")
     track_max_extent_m: float = Field(default=1.2, gt=0.0, description="wider segments are not tracked")

@@ -348,18 +348,13 @@ class CorridorPlanner:
         velocity_ne_mps: tuple[float, float] | None = None,
         moving_fr: tuple[F64, F64] | None = None,
         stereo_mask: NDArray[np.bool_] | None = None,
-        barrier_fr: F64 | None = None,
     ) -> CorridorCommand:
         """One frame's command. ``points_fr`` are this frame's obstacle points (remembered for
         later frames); ``moving_fr`` are those of them that move, with their velocities
         (body frame, forward/right), met where they will be (avoidance/tracks.py);
-        ``stereo_mask`` marks the points stereo measured (None: none); ``barrier_fr`` are
-        points that block this frame only, not remembered (the crossing guard's,
-        avoidance/crossing.py; body frame)."""
+        ``stereo_mask`` marks the points stereo measured (None: none)."""
         cfg = self.cfg
         pts = self._obstacles(points_fr, position_ne_m, yaw_rad, t_ns, stereo_mask)
-        if barrier_fr is not None and len(barrier_fr):
-            pts = np.concatenate([pts, barrier_fr])
         self._moving = moving_fr
         dn, de = goal_ne_m[0] - position_ne_m[0], goal_ne_m[1] - position_ne_m[1]
         dist = math.hypot(dn, de)

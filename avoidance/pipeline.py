@@ -36,7 +36,6 @@ from avoidance.command import (
 )
 from avoidance.config import StackConfig
 from avoidance.corridor import CameraRays, CorridorPlanner, level_rotation, points_from_depth
-from avoidance.crossing import CrossingGuard
 from avoidance.mono import MonoDepthEstimator
 from avoidance.motion_stereo import (
     SweepParams,
@@ -152,7 +151,6 @@ class AvoidancePipeline:
         )
         self._stereo_prev_ne: F64 = np.zeros((0, 2))  # last frame's stereo points (NED), to confirm
         self.tracker = MotionTracker(cfg.corridor)
-        self.guard = CrossingGuard(cfg.corridor)
         #: earlier frames for the motion depth: (t_ns, position NED, R_ned_flu, images)
         self._motion_hist: list[tuple[int, F64, F64, dict[int, U8]]] = []
 
@@ -390,23 +388,6 @@ class AvoidancePipeline:
         vel = np.stack([v_ne[:, 0] * c + v_ne[:, 1] * s, -v_ne[:, 0] * s + v_ne[:, 1] * c], axis=1)
         return body, vel
 
-    def _barrier(self, pts_fr: F64, n: float, e: float, yaw: float, t_ns: int,
-                 velocity_ne_mps: tuple[float, float] | None) -> F64 | None:
-        """The crossing guard's barrier points in force (body frame, forward/right;
-        avoidance/crossing.py), or None with ``corridor.cross_hold_s`` 0."""
-        if self.cfg.corridor.cross_hold_s <= 0:
-            return None
-        c, s = math.cos(yaw), math.sin(yaw)
-        ne = np.stack([n + pts_fr[:, 0] * c - pts_fr[:, 1] * s, e + pts_fr[:, 0] * s + pts_fr[:, 1] * c], axis=1)
-        b_ne = self.guard.update(ne, (n, e), t_ns, velocity_ne_mps)
-        if log.isEnabledFor(logging.DEBUG):
-            for az, r in self.guard.threats:
-                log.debug("corridor crossing t=%.2f threat az=%.1f r=%.2f", t_ns * 1e-9, math.degrees(az), r)
-        if not len(b_ne):
-            return None
-        dn, de = b_ne[:, 0] - n, b_ne[:, 1] - e
-        return np.stack([dn * c + de * s, -dn * s + de * c], axis=1)
-
     def _corridor_step(
         self,
         per: Perception,
@@ -455,12 +436,11 @@ class AvoidancePipeline:
         else:
             pts = np.zeros((0, 2))
             is_stereo = np.zeros(0, dtype=bool)
-        barrier = self._barrier(pts, n, e, yaw_rad, t_ns, velocity_ne_mps)
         moving = self._moving(pts, n, e, yaw_rad, t_ns, velocity_ne_mps)
         if moving is not None and not self.cfg.corridor.track_static_copy:
             still = ~self.tracker.moving_mask
             pts, is_stereo = pts[still], is_stereo[still]  # met where they will be only (and not remembered)
-        cmd = self.corridor.step(pts, (n, e), yaw_rad, goal_ne_m, t_ns, velocity_ne_mps, moving, is_stereo, barrier)
+        cmd = self.corridor.step(pts, (n, e), yaw_rad, goal_ne_m, t_ns, velocity_ne_mps, moving, is_stereo)
         if log.isEnabledFor(logging.DEBUG) and pts.size:
             order = np.argsort(np.hypot(pts[:, 0], pts[:, 1]))[:4]
             log.debug("corridor nearest points (fwd, right) m: %s", np.round(pts[order], 2).tolist())
