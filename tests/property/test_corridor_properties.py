@@ -474,3 +474,44 @@ def test_the_push_is_repel_mps_at_the_vehicles_radius() -> None:
     motion, v = pl._repel(np.array([[0.0, 0.625], [0.0, 0.625]]), 0.0, 0.0, 0.0)
     assert v == pytest.approx(0.15)
     assert pl._repel(np.array([[0.0, 0.35]]), 0.0, 0.0, 1.0) == (None, 1.0)
+
+
+RISE = {"speed_rise_mps2": 1.0}
+
+
+@FAST
+@given(st.lists(st.tuples(st.booleans(), st.floats(0.0, 3.0)), min_size=2, max_size=25))
+def test_the_commanded_speed_rises_no_faster_than_speed_rise(frames: list[tuple[bool, float]]) -> None:
+    """``speed_rise_mps2``: whatever the frames show (a trunk ahead at 0-3 m, or nothing), the
+    commanded speed never rises by more than speed_rise_mps2 x the frame time from one frame to
+    the next, never exceeds what the option off commands for that frame, and a trunk that one
+    frame misses, after frames that saw it, is worth 0.1 m/s at 10 Hz, not V_max. (Blocked,
+    the vehicle backs off at retreat_mps: an escape, not ramped; it restarts the ramp from 0.)"""
+    cfg = CC.model_copy(update=RISE)
+    pl, pl_off = CorridorPlanner(cfg, AV, VIEW_HALF), CorridorPlanner(CC, AV, VIEW_HALF)
+    prev = 0.0
+    for i, (seen, fwd) in enumerate(frames):
+        pts = trunk_points(0.6 + fwd, 0.0, 0.2) if seen else np.zeros((0, 2))
+        t = (i + 1) * 100_000_000
+        off = pl_off.step(pts, (0.0, 0.0), 0.0, (20.0, 0.0), t)
+        k = pl.step(pts, (0.0, 0.0), 0.0, (20.0, 0.0), t)
+        if k.blocked:
+            prev = 0.0
+            continue
+        assert k.speed_mps <= prev + 1.0 * 0.1 + 1e-9  # 10 Hz (the first frame counts 0.1 s too)
+        assert k.speed_mps <= off.speed_mps + 1e-9 and k.course_rad == off.course_rad
+        prev = k.speed_mps
+
+
+def test_one_frame_that_misses_a_trunk_gives_a_creep_not_full_speed() -> None:
+    """The regression behind the option (shipped forest_dense held-out field 40): beside a trunk
+    the command flickered 0 -> 2.0 m/s on the frames that missed it; with the ramp such a frame
+    gives 0.1 m/s."""
+    blocking = trunk_points(0.9, 0.0, 0.25)
+    for cfg, expect in ((CC, AV.v_max_mps), (CC.model_copy(update=RISE), 0.1)):
+        pl = CorridorPlanner(cfg, AV, VIEW_HALF)
+        for i in range(5):
+            k = pl.step(blocking, (0.0, 0.0), 0.0, (20.0, 0.0), (i + 1) * 100_000_000)
+        assert k.blocked or k.speed_mps == pytest.approx(0.0, abs=1e-9)
+        miss = pl.step(np.zeros((0, 2)), (0.0, 0.0), 0.0, (20.0, 0.0), 600_000_000)
+        assert miss.speed_mps == pytest.approx(expect, abs=1e-6)
