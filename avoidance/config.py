@@ -247,10 +247,6 @@ class CorridorConfig(_Strict):
                     "direction, pushes it away at up to repel_mps (the seen face of a trunk passed beside is "
                     "farther than its side, and the vehicle drifts off its commanded course at low speed); 0 = off")
     repel_mps: float = Field(default=0.3, ge=0.0, description="the push at the vehicle's own radius (0.35 m); linear to 0 at repel_range_m")
-    speed_rise_mps2: float = Field(
-        default=0.0, ge=0.0,
-        description="the commanded speed rises at most this fast (it falls at once): a near surface that one "
-                    "frame misses, beside a creeping vehicle, gets 0.1 m/s of it per frame, not V_max; 0 = off")
     track_bin_deg: float = Field(default=2.0, gt=0.0, le=30.0, description="bearing bins of the obstacle segments")
     track_range_m: float = Field(default=8.0, gt=0.0, description="farther points are not tracked")
     track_max_extent_m: float = Field(default=1.2, gt=0.0, description="wider segments are not tracked")

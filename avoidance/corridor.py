@@ -236,7 +236,6 @@ class CorridorPlanner:
     avoid: AvoidConfig
     view_half_rad: float  # half the rig's total horizontal field of view
     course_prev: float | None = None
-    speed_prev: float = 0.0  # the speed commanded last frame (before the push), for speed_rise_mps2
     chosen_prev: float | None = None  # the heading chosen last frame (before rate limiting)
     t_prev_ns: int | None = None
     blocked_side: int = 0  # +1 right, -1 left, 0 not blocked
@@ -379,11 +378,6 @@ class CorridorPlanner:
         th_course = wrap_pi(course - yaw_rad)
         free_course = self._free_course(pts, th_course, radius)
         v = 0.0 if blocked else self._speed(pts, free_course, th_course, yaw_rad, velocity_ne_mps, dist)
-        if cfg.speed_rise_mps2 > 0:
-            # a surface beside the vehicle that one frame misses must not send it off at full
-            # speed: the command rises at most this fast (it falls at once)
-            v = min(v, self.speed_prev + cfg.speed_rise_mps2 * dt_s)
-        self.speed_prev = v
         motion: float | None = None
         if blocked:
             motion, v = self._retreat(pts, yaw_rad, v)
