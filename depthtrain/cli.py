@@ -39,7 +39,8 @@ def cmd_train(args: argparse.Namespace) -> int:
                                           args.procedural_fraction, args.seed,
                                           varied=args.harness_varied,
                                           flight_worlds=args.harness_flight_worlds,
-                                          people_worlds=args.harness_people)
+                                          people_worlds=args.harness_people,
+                                          close_worlds=args.harness_close)
         suffix = "_harness"
     _log(f"train {len(data)} images ({data.style}), val {len(val)} ({val.style})")
     init_from = Path(args.init_from) if args.init_from else None
@@ -63,6 +64,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 def harness_training_data(
     run: Path, procedural: DepthSet, n_worlds: int, poses: int, procedural_fraction: float,
     seed: int, varied: bool = False, flight_worlds: int = 0, people_worlds: int = 0,
+    close_worlds: int = 0,
 ) -> tuple[DepthSet, DepthSet]:
     """Fine-tuning data: vehicle/ worlds (HARNESS_TRAIN_WORLDS, or with ``varied``
     HARNESS_VARIED_WORLDS; train seeds) through the vehicle's rig at 160x120, plus a seeded
@@ -71,8 +73,12 @@ def harness_training_data(
     with and without ``varied`` are validated on the same images). ``flight_worlds`` more worlds
     (seeds from HARNESS_FLIGHT_SEED0) are seen through the paper's ``flight`` rig (110 deg x 2),
     so the network learns the wide rig's perspective too. ``people_worlds`` more worlds (seeds
-    from HARNESS_PEOPLE_SEED0) of the training-only people variants (HARNESS_PEOPLE_WORLDS)."""
+    from HARNESS_PEOPLE_SEED0) of the training-only people variants (HARNESS_PEOPLE_WORLDS).
+    ``close_worlds`` more worlds (seeds from HARNESS_CLOSE_SEED0) of HARNESS_CLOSE_WORLDS, seen
+    from 0.6-3 m of their beams, slabs, boxes and walls (harness_data.close_poses)."""
     from depthtrain.harness_data import (
+        HARNESS_CLOSE_SEED0,
+        HARNESS_CLOSE_WORLDS,
         HARNESS_FLIGHT_SEED0,
         HARNESS_PEOPLE_SEED0,
         HARNESS_PEOPLE_WORLDS,
@@ -88,11 +94,13 @@ def harness_training_data(
     worlds, tag = (HARNESS_VARIED_WORLDS, "varied_") if varied else (HARNESS_TRAIN_WORLDS, "")
     # (option, count, first seed, what, file tag, presets, rig) of the extra splits, in seed order;
     # every clash is refused before anything is rendered
-    splits = [("--harness-worlds", n_worlds, HARNESS_TRAIN_SEED0, "", "", worlds, "sim"),
+    splits = [("--harness-worlds", n_worlds, HARNESS_TRAIN_SEED0, "", "", worlds, "sim", "line"),
               ("--harness-flight-worlds", flight_worlds, HARNESS_FLIGHT_SEED0, "flight-rig", f"{tag}flight",
-               worlds, "flight"),
+               worlds, "flight", "line"),
               ("--harness-people", people_worlds, HARNESS_PEOPLE_SEED0, "people", "people",
-               HARNESS_PEOPLE_WORLDS, "sim")]
+               HARNESS_PEOPLE_WORLDS, "sim", "line"),
+              ("--harness-close", close_worlds, HARNESS_CLOSE_SEED0, "close-up", "close",
+               HARNESS_CLOSE_WORLDS, "sim", "close")]
     for i, (flag, n_a, seed0_a, *_) in enumerate(splits):
         for _, n_b, seed0_b, what, *_ in splits[i + 1:]:
             if n_a > 0 and n_b > 0 and seed0_a + n_a > seed0_b:
@@ -104,11 +112,11 @@ def harness_training_data(
                             harness_train_seeds(12, HARNESS_VAL_SEED0), 4, "160x120", log=_log,
                             seed=seed)
     parts = [DepthSet.load(tr)]
-    for _, n, seed0, _, name, sets, rig in splits[1:]:
+    for _, n, seed0, _, name, sets, rig, sampler in splits[1:]:
         if n > 0:
             parts.append(DepthSet.load(cached_harness_set(
                 d / f"train_harness_{name}_{n}x{poses}_160x120.npz", sets, harness_train_seeds(n, seed0),
-                poses, "160x120", log=_log, seed=seed, rig_preset=rig)))
+                poses, "160x120", log=_log, seed=seed, rig_preset=rig, poses=sampler)))
     if procedural_fraction > 0:
         pairs = np.unique(procedural.pair)
         rng = np.random.default_rng([seed, 5])
@@ -169,6 +177,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="add N harness worlds seen through the paper's flight rig (110 deg x 2); "
                         "measured: two focal lengths in one set cost the sim rig's metric scale "
                         "(validation delta1 0.835 -> 0.40-0.74; docs/stack.md, seventh session)")
+    t.add_argument("--harness-close", type=int, default=0,
+                   help="add N training-only close-up harness worlds (obstacles3d, boxes, walls seen "
+                        "from 0.6-3 m of their beams, slabs, boxes and walls)")
     t.add_argument("--harness-people", type=int, default=0,
                    help="add N training-only harness worlds with people (capsules in bark and wall "
                         "textures among trees; never the moving preset's cloth)")

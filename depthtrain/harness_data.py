@@ -55,6 +55,15 @@ HARNESS_PEOPLE_SEED0 = 67_000
 #: moving obstacles). Their people wear the bark and wall textures, never the moving preset's
 #: cloth, and their radii and heights differ from it, so that preset stays an unseen look.
 HARNESS_PEOPLE_WORLDS: tuple[str, ...] = ("people_bark", "people_wall")
+#: first world seed of the training-only close-up worlds (``--harness-close``), after the people
+#: seeds, before the validation ones
+HARNESS_CLOSE_SEED0 = 68_000
+#: presets whose big flat surfaces the close-up views look at from 0.6-3 m (:func:`close_poses`):
+#: the shipped network read beams 2.9x and overhanging slabs 2.5x too far within 3 m, trees 0.97x
+#: (docs/depth.md, "Depth by object"), and obstacle_3d's collisions are slabs, beams and posts
+HARNESS_CLOSE_WORLDS: tuple[str, ...] = ("obstacles3d", "boxes", "walls")
+#: the obstacle roles a close-up view is aimed at (any role where a preset has none of these)
+CLOSE_ROLES: tuple[str, ...] = ("beam", "overhang", "post", "box", "wall")
 
 #: more varied training presets (``--harness-varied``): trunk radii from 6 cm to 0.8 m, denser
 #: and bigger boxes, more walls with more gaps (all with the vehicle's textures; never the
@@ -135,9 +144,46 @@ def harness_poses(sim: Any, world: Any, n: int, rng: np.random.Generator, cleara
     return sample_poses(n, 40 * n, propose)
 
 
+def close_poses(sim: Any, world: Any, n: int, rng: np.random.Generator, clearance_m: float = 0.35,
+                range_m: tuple[float, float] = (0.6, 3.0)) -> list[Pose]:
+    """Close-up poses: each looks at a random obstacle (of :data:`CLOSE_ROLES` where the world
+    has any) from ``range_m`` of its centre's nearest point on its footprint, at flight altitude
+    with noise, the heading at it within ±0.6 rad (so it lands in either camera and across the
+    overlap), small pitch; a pose nearer than ``clearance_m`` to any obstacle is refused."""
+    obs = [o for o in world.obstacles if o.role in CLOSE_ROLES] or list(world.obstacles)
+    if not obs:
+        return harness_poses(sim, world, n, rng)
+
+    def propose(_poses: Sequence[Pose]) -> Pose | None:
+        o = obs[int(rng.integers(len(obs)))]
+        cx, cy = float(o.position_enu_m[0]), float(o.position_enu_m[1])
+        # a point of the obstacle's footprint: along its long side for boxes, the centre otherwise
+        if o.kind == "box":
+            u = float(rng.uniform(-0.5, 0.5))
+            along = o.size_m[0] if o.size_m[0] >= o.size_m[1] else o.size_m[1]
+            ang = o.yaw_rad if o.size_m[0] >= o.size_m[1] else o.yaw_rad + math.pi / 2
+            cx, cy = cx + u * along * math.cos(ang), cy + u * along * math.sin(ang)
+            half = 0.5 * min(o.size_m[0], o.size_m[1])
+        else:
+            half = 0.5 * o.size_m[0]
+        bearing = float(rng.uniform(-math.pi, math.pi))
+        dist = half + float(rng.uniform(*range_m))
+        pos = np.array([cx - dist * math.cos(bearing), cy - dist * math.sin(bearing),
+                        world.spec.flight_altitude_m + rng.normal(0, 0.3)])
+        pose = Pose(pos, bearing + float(rng.uniform(-0.6, 0.6)), float(rng.normal(0.06, 0.04)))
+        _place(sim, pose)
+        return None if sim.min_clearance_m() < clearance_m else pose
+
+    return sample_poses(n, 60 * n, propose)
+
+
+#: pose samplers of the harness splits (``render_harness_set(..., poses=)``)
+POSE_SAMPLERS: dict[str, Callable[..., list[Pose]]] = {"line": harness_poses, "close": close_poses}
+
+
 def render_harness_set(
     worlds: Sequence[str], seeds: Sequence[int], poses_per_world: int, resolution: str,
-    seed: int = 0, rig_preset: str = "sim",
+    seed: int = 0, rig_preset: str = "sim", poses: str = "line",
 ) -> DepthSet:
     from vehicle.rig import RigConfig
     from vehicle.sim import SimConfig, Simulation
@@ -148,7 +194,7 @@ def render_harness_set(
         rng = np.random.default_rng([seed, int(ws), 11])
         with Simulation(cfg, world, seed=int(ws)) as sim:
             sky = sky_limit_m(sim.rig)
-            for pose in harness_poses(sim, world, poses_per_world, rng):
+            for pose in POSE_SAMPLERS[poses](sim, world, poses_per_world, rng):
                 _place(sim, pose)
                 out.add_capture(frame_images(sim.rig.render(sim), sky), int(ws))
     return out.build("harness")
@@ -166,13 +212,14 @@ def harness_calibration_yaml(resolution: str, path: Path, rig_preset: str = "sim
 def cached_harness_set(
     path: Path, worlds: Sequence[str], seeds: Sequence[int], poses_per_world: int,
     resolution: str, log: Callable[[str], None] = print, seed: int = 0, rig_preset: str = "sim",
+    poses: str = "line",
 ) -> Path:
     """Render (once) and cache a harness split as a DepthSet ``.npz`` at ``path`` (through the
     ``rig_preset`` rig of fixtures/vehicle/rigs)."""
     if not path.exists():
         t0 = time.perf_counter()
         ds = render_harness_set(worlds, seeds, poses_per_world, resolution, seed=seed,
-                                rig_preset=rig_preset)
+                                rig_preset=rig_preset, poses=poses)
         ds.save(path)
         log(f"{path.name}: {len(ds)} images from {len(seeds)} worlds in "
             f"{time.perf_counter() - t0:.1f}s")

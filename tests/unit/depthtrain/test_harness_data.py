@@ -133,3 +133,71 @@ def test_extra_splits_that_clash_are_refused_before_anything_is_rendered(tmp_pat
     with pytest.raises(DatasetError, match="--harness-worlds .* flight-rig world seeds"):
         harness_training_data(tmp_path, empty, HARNESS_FLIGHT_SEED0 - HARNESS_TRAIN_SEED0 + 1, 1, 0.0, 0,
                               flight_worlds=1)
+
+
+def test_close_poses_look_at_an_obstacle_from_near_and_keep_clear() -> None:
+    import math
+
+    from depthtrain.harness_data import CLOSE_ROLES, HARNESS_CLOSE_SEED0, close_poses
+    from vehicle.rig import RigConfig
+    from vehicle.sim import SimConfig, Simulation
+
+    world = harness_world("obstacles3d", HARNESS_CLOSE_SEED0)
+    targets = [o for o in world.obstacles if o.role in CLOSE_ROLES]
+    cfg = SimConfig(rig=RigConfig(preset="sim", resolution="160x120"))
+    with Simulation(cfg, world, seed=HARNESS_CLOSE_SEED0) as sim:
+        line = harness_poses_of(sim, world)
+        poses = close_poses(sim, world, 6, np.random.default_rng(3))
+        assert len(poses) == 6
+        for p in poses:
+            hd_place(sim, p)
+            assert sim.min_clearance_m() >= 0.35
+    # each pose is within 3 m (plus the footprint's half width) of a beam, slab, post, box or wall
+    # and faces one within 0.6 rad + the bearing spread of its footprint; the line poses of the
+    # same world are farther from them on the median
+    def nearest(p: object) -> float:
+        x, y = p.position_enu_m[0], p.position_enu_m[1]  # type: ignore[attr-defined]
+        return min(math.hypot(o.position_enu_m[0] - x, o.position_enu_m[1] - y) - 0.5 * max(o.size_m[:2])
+                   for o in targets)
+
+    assert all(nearest(p) <= 3.0 for p in poses)
+    assert np.median([nearest(p) for p in poses]) < np.median([nearest(p) for p in line])
+
+
+def harness_poses_of(sim: object, world: object) -> list[object]:
+    from depthtrain.harness_data import harness_poses
+
+    return list(harness_poses(sim, world, 6, np.random.default_rng(3)))
+
+
+def hd_place(sim: object, pose: object) -> None:
+    from depthtrain.harness_data import _place
+
+    _place(sim, pose)  # type: ignore[arg-type]
+
+
+def test_close_split_keeps_off_the_validation_seeds_and_is_deterministic() -> None:
+    from depthtrain.harness_data import HARNESS_CLOSE_SEED0, HARNESS_CLOSE_WORLDS
+
+    assert HARNESS_PEOPLE_SEED0 + 120 <= HARNESS_CLOSE_SEED0 < HARNESS_VAL_SEED0
+    assert not set(HARNESS_CLOSE_WORLDS) & set(HARNESS_UNSEEN_WORLDS)
+    with pytest.raises(DatasetError, match="validation"):
+        harness_train_seeds(HARNESS_VAL_SEED0 - HARNESS_CLOSE_SEED0 + 1, HARNESS_CLOSE_SEED0)
+    a = render_harness_set(["obstacles3d"], [HARNESS_CLOSE_SEED0], 2, "160x120", poses="close")
+    b = render_harness_set(["obstacles3d"], [HARNESS_CLOSE_SEED0], 2, "160x120", poses="close")
+    assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.depth, b.depth)
+    assert a.rgb.shape == (4, 120, 160, 3)
+
+
+def test_role_mask_is_the_pixels_the_removed_obstacles_occupied() -> None:
+    from depthtrain.role_eval import ROLE_CHECK_SEED0, role_mask
+
+    without = np.full((10, 12), 8.0, dtype=np.float32)
+    without[:3] = 0.0  # sky
+    with_role = without.copy()
+    with_role[1:6, 4:7] = 2.0  # a beam in front of sky and ground
+    with_role[8, 0] = 7.97  # within 5 cm: depth noise, not the role
+    m = role_mask(with_role, without)
+    assert m.sum() == 15 and m[1:6, 4:7].all() and not m[8, 0]
+    assert not role_mask(without, without).any()
+    assert ROLE_CHECK_SEED0 >= 82_000  # after every training, validation, test and people seed
