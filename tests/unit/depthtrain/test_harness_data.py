@@ -137,43 +137,38 @@ def test_extra_splits_that_clash_are_refused_before_anything_is_rendered(tmp_pat
 
 def test_close_poses_look_at_an_obstacle_from_near_and_keep_clear() -> None:
     import math
+    from typing import Any
 
-    from depthtrain.harness_data import CLOSE_ROLES, HARNESS_CLOSE_SEED0, close_poses
+    from depthtrain.harness_data import (
+        CLOSE_ROLES,
+        HARNESS_CLOSE_SEED0,
+        _place,
+        close_poses,
+        harness_poses,
+    )
     from vehicle.rig import RigConfig
     from vehicle.sim import SimConfig, Simulation
 
-    world = harness_world("obstacles3d", HARNESS_CLOSE_SEED0)
+    world: Any = harness_world("obstacles3d", HARNESS_CLOSE_SEED0)
     targets = [o for o in world.obstacles if o.role in CLOSE_ROLES]
     cfg = SimConfig(rig=RigConfig(preset="sim", resolution="160x120"))
     with Simulation(cfg, world, seed=HARNESS_CLOSE_SEED0) as sim:
-        line = harness_poses_of(sim, world)
+        line = harness_poses(sim, world, 6, np.random.default_rng(3))
         poses = close_poses(sim, world, 6, np.random.default_rng(3))
         assert len(poses) == 6
         for p in poses:
-            hd_place(sim, p)
+            _place(sim, p)
             assert sim.min_clearance_m() >= 0.35
-    # each pose is within 3 m (plus the footprint's half width) of a beam, slab, post, box or wall
-    # and faces one within 0.6 rad + the bearing spread of its footprint; the line poses of the
-    # same world are farther from them on the median
-    def nearest(p: object) -> float:
-        x, y = p.position_enu_m[0], p.position_enu_m[1]  # type: ignore[attr-defined]
+
+    def nearest(p: Any) -> float:
+        """Distance from the pose to the nearest beam, slab, post, box or wall footprint (bound)."""
+        x, y = p.position_enu_m[0], p.position_enu_m[1]
         return min(math.hypot(o.position_enu_m[0] - x, o.position_enu_m[1] - y) - 0.5 * max(o.size_m[:2])
                    for o in targets)
 
+    # each close pose is within 3 m of one; the poses along the start-goal line are farther
     assert all(nearest(p) <= 3.0 for p in poses)
     assert np.median([nearest(p) for p in poses]) < np.median([nearest(p) for p in line])
-
-
-def harness_poses_of(sim: object, world: object) -> list[object]:
-    from depthtrain.harness_data import harness_poses
-
-    return list(harness_poses(sim, world, 6, np.random.default_rng(3)))
-
-
-def hd_place(sim: object, pose: object) -> None:
-    from depthtrain.harness_data import _place
-
-    _place(sim, pose)  # type: ignore[arg-type]
 
 
 def test_close_split_keeps_off_the_validation_seeds_and_is_deterministic() -> None:
