@@ -181,6 +181,36 @@ def close_poses(sim: Any, world: Any, n: int, rng: np.random.Generator, clearanc
 POSE_SAMPLERS: dict[str, Callable[..., list[Pose]]] = {"line": harness_poses, "close": close_poses}
 
 
+def captures_along_line(cfg: Any, world: Any, world_seed: int, n: int, seed: int = 0) -> tuple[list[Pose], list[Any]]:
+    """``n`` poses along the start->goal line of ``world`` (:func:`harness_poses`, seeded by
+    ``seed`` and ``world_seed``) and the rig's captures (``frame_images``) at each."""
+    from vehicle.sim import Simulation
+
+    rng = np.random.default_rng([seed, world_seed, 11])
+    with Simulation(cfg, world, seed=world_seed) as sim:
+        sky = sky_limit_m(sim.rig)
+        chosen = harness_poses(sim, world, n, rng)
+        caps = []
+        for pose in chosen:
+            _place(sim, pose)
+            caps.append(frame_images(sim.rig.render(sim), sky))
+    return chosen, caps
+
+
+def captures_at(cfg: Any, world: Any, world_seed: int, poses: Sequence[Pose]) -> list[Any]:
+    """The rig's captures of ``world`` at given poses (e.g. a world with some obstacles removed, at
+    the poses of :func:`captures_along_line`)."""
+    from vehicle.sim import Simulation
+
+    with Simulation(cfg, world, seed=world_seed) as sim:
+        sky = sky_limit_m(sim.rig)
+        out = []
+        for pose in poses:
+            _place(sim, pose)
+            out.append(frame_images(sim.rig.render(sim), sky))
+    return out
+
+
 def render_harness_set(
     worlds: Sequence[str], seeds: Sequence[int], poses_per_world: int, resolution: str,
     seed: int = 0, rig_preset: str = "sim", poses: str = "line",

@@ -39,12 +39,9 @@ def person_blobs(with_people: np.ndarray, without: np.ndarray, min_px: int = 12)
 
 def render_check_set(n_worlds: int, poses: int, seed: int = 0) -> list[dict[str, Any]]:
     """Captures of moving-preset worlds: rgb, true depth, and the person blobs of each image."""
-    import pybullet as pb
-
-    from depthtrain.harness_data import _place, harness_poses
-    from depthtrain.render import frame_images, sky_limit_m
+    from depthtrain.harness_data import captures_along_line, captures_at
     from vehicle.rig import RigConfig
-    from vehicle.sim import SimConfig, Simulation
+    from vehicle.sim import SimConfig
     from vehicle.worlds import generate_world
 
     cfg = SimConfig(rig=RigConfig(preset="sim", resolution="160x120"))
@@ -52,23 +49,13 @@ def render_check_set(n_worlds: int, poses: int, seed: int = 0) -> list[dict[str,
     for ws in range(PEOPLE_CHECK_SEED0, PEOPLE_CHECK_SEED0 + n_worlds):
         world = generate_world("moving", ws)
         bare = dataclasses.replace(world, obstacles=tuple(o for o in world.obstacles if o.role != "person"))
-        rng = np.random.default_rng([seed, ws, 11])
-        with Simulation(cfg, world, seed=ws) as sim:
-            sky = sky_limit_m(sim.rig)
-            chosen = harness_poses(sim, world, poses, rng)
-            caps = []
-            for pose in chosen:
-                _place(sim, pose)
-                caps.append(frame_images(sim.rig.render(sim), sky))
-        with Simulation(cfg, bare, seed=ws) as sim:
-            for pose, cap in zip(chosen, caps, strict=True):
-                sim.reset_pose(pose.position_enu_m, pb.getQuaternionFromEuler([0.0, pose.pitch_rad, pose.yaw_rad]))
-                bare_cap = frame_images(sim.rig.render(sim), sky)
-                pair = []
-                for (cam, rgb, z), (_, _, zb) in zip(cap, bare_cap, strict=True):
-                    pair.append({"world": ws, "camera": cam, "rgb": rgb, "depth": z,
-                                 "blobs": person_blobs(z, zb)})
-                out.append({"pair": pair})
+        chosen, caps = captures_along_line(cfg, world, ws, poses, seed)
+        for cap, bare_cap in zip(caps, captures_at(cfg, bare, ws, chosen), strict=True):
+            pair = []
+            for (cam, rgb, z), (_, _, zb) in zip(cap, bare_cap, strict=True):
+                pair.append({"world": ws, "camera": cam, "rgb": rgb, "depth": z,
+                             "blobs": person_blobs(z, zb)})
+            out.append({"pair": pair})
     return out
 
 

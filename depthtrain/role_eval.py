@@ -38,34 +38,21 @@ def role_mask(with_role: np.ndarray, without: np.ndarray) -> np.ndarray:
 def render_role_set(preset: str, n_worlds: int, poses: int, seed: int = 0) -> list[dict[str, Any]]:
     """Captures of ``preset`` worlds: per pose the two images, their true depth, and per role the
     mask of its pixels in each image."""
-    from depthtrain.harness_data import _place, harness_poses, harness_world
-    from depthtrain.render import frame_images, sky_limit_m
+    from depthtrain.harness_data import captures_along_line, captures_at, harness_world
     from vehicle.rig import RigConfig
-    from vehicle.sim import SimConfig, Simulation
+    from vehicle.sim import SimConfig
 
     cfg = SimConfig(rig=RigConfig(preset="sim", resolution="160x120"))
     out: list[dict[str, Any]] = []
     for ws in range(ROLE_CHECK_SEED0, ROLE_CHECK_SEED0 + n_worlds):
         world: Any = harness_world(preset, ws)
         roles = sorted({o.role for o in world.obstacles})
-        rng = np.random.default_rng([seed, ws, 11])
-        with Simulation(cfg, world, seed=ws) as sim:
-            sky = sky_limit_m(sim.rig)
-            chosen = harness_poses(sim, world, poses, rng)
-            caps = []
-            for pose in chosen:
-                _place(sim, pose)
-                caps.append(frame_images(sim.rig.render(sim), sky))
+        chosen, caps = captures_along_line(cfg, world, ws, poses, seed)
         masks: dict[str, list[list[np.ndarray]]] = {}
         for role in roles:
             bare = dataclasses.replace(world, obstacles=tuple(o for o in world.obstacles if o.role != role))
-            with Simulation(cfg, bare, seed=ws) as sim:
-                per_pose = []
-                for pose, cap in zip(chosen, caps, strict=True):
-                    _place(sim, pose)
-                    bare_cap = frame_images(sim.rig.render(sim), sky)
-                    per_pose.append([role_mask(z, zb) for (_, _, z), (_, _, zb) in zip(cap, bare_cap, strict=True)])
-            masks[role] = per_pose
+            masks[role] = [[role_mask(z, zb) for (_, _, z), (_, _, zb) in zip(cap, bare_cap, strict=True)]
+                           for cap, bare_cap in zip(caps, captures_at(cfg, bare, ws, chosen), strict=True)]
         for k, cap in enumerate(caps):
             out.append({"world": ws, "rgb": [c[1] for c in cap], "depth": [c[2] for c in cap],
                         "masks": {r: masks[r][k] for r in roles}})
