@@ -9,6 +9,13 @@ Variants (each flies every field of the campaign, with the same flight seed):
   (undistorted ground-truth depth): the controller's upper bound.
 * ``rig_<name>`` (``--rig-variant``, any number): the ``avoidance`` variant on another rig
   (a preset or a rig file), e.g. the paper's field-of-view comparison.
+* ``stack_<name>`` (``--stack-variant NAME=COMMAND``, any number): another stack build, config or
+  weights (its own command line) on the same fields, e.g. a candidate against the shipped stack.
+
+Every variant beside ``avoidance`` is also compared with it field by field (``table["paired"]``):
+the fields where only one of the two collided, and the exact McNemar test on them (a two-sided
+binomial test of the discordant fields at 1/2), which is the test for two stacks flown on the same
+fields; two independent rates' intervals overlap long after the paired test has decided.
 
 The table (``campaign.json`` ``table`` and ``campaign.md``) is a function of the base scenario,
 the campaign seed, N and the jitter: wall-clock figures live in a separate ``timing`` block.
@@ -18,6 +25,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
+import shlex
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -47,6 +56,31 @@ SUMMARY_FILES = ("campaign.json", "campaign.md", "outcomes.jsonl", "time_to_goal
 
 #: rig variants (``hil campaign --rig-variant``) are named this prefix + the preset or file stem
 RIG_VARIANT_PREFIX = "rig_"
+#: stack variants (``hil campaign --stack-variant NAME=COMMAND``) are named this prefix + NAME
+STACK_VARIANT_PREFIX = "stack_"
+_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+
+
+def stack_variants(specs: Sequence[str]) -> dict[str, list[str]]:
+    """Variant name -> stack command line of each ``--stack-variant NAME=COMMAND``."""
+    out: dict[str, list[str]] = {}
+    for spec in specs:
+        name, sep, command = spec.partition("=")
+        name = name.strip()
+        if not sep or not _NAME_RE.match(name):
+            raise CampaignError(f"--stack-variant {spec!r}: expected NAME=COMMAND with NAME of letters, digits, "
+                                f"'_', '.' or '-' (e.g. candidate='python -m avoidance --weights w.pt')")
+        try:
+            argv = shlex.split(command)
+        except ValueError as exc:
+            raise CampaignError(f"--stack-variant {spec!r}: its command does not parse: {exc}") from exc
+        if not argv:
+            raise CampaignError(f"--stack-variant {spec!r}: empty command")
+        key = STACK_VARIANT_PREFIX + name
+        if key in out:
+            raise CampaignError(f"--stack-variant {spec!r}: a second variant named {key}")
+        out[key] = argv
+    return out
 
 
 def rig_variants(specs: Sequence[str]) -> dict[str, dict[str, Any]]:
@@ -70,10 +104,12 @@ def rig_variants(specs: Sequence[str]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def variant_scenario(base: Scenario, variant: str, rigs: dict[str, dict[str, Any]] | None = None) -> Scenario:
+def variant_scenario(base: Scenario, variant: str, rigs: dict[str, dict[str, Any]] | None = None,
+                     stacks: dict[str, list[str]] | None = None) -> Scenario:
     """The scenario a variant flies (same world and seed as ``base``); a rig variant (``rigs``)
-    is the avoidance variant on another rig."""
-    if variant == VARIANT_AVOIDANCE:
+    is the avoidance variant on another rig, a stack variant (``stacks``) the avoidance variant's
+    scenario flown by another command."""
+    if variant == VARIANT_AVOIDANCE or (stacks and variant in stacks):
         return base
     if rigs and variant in rigs:
         from hil.scenario import scenario_from_dict
@@ -110,6 +146,8 @@ class CampaignConfig:
     end_after_goal_s: float | None = END_AFTER_GOAL_S
     #: rig variants flown beside the others on the same fields (name -> rig block, rig_variants())
     rigs: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: stack variants flown beside the others on the same fields (name -> command, stack_variants())
+    stacks: dict[str, list[str]] = field(default_factory=dict)
 
 
 @dataclass
@@ -131,15 +169,17 @@ def draw_fields(base: Scenario, n: int, seed: int, jitter: FieldJitter) -> list[
 
 def build_jobs(fields: Sequence[FieldDraw], variants: Sequence[str], out_dir: Path,
                stack_command: list[str] | None, end_after_goal_s: float | None = None,
-               rigs: dict[str, dict[str, Any]] | None = None) -> list[FlightJob]:
+               rigs: dict[str, dict[str, Any]] | None = None,
+               stacks: dict[str, list[str]] | None = None) -> list[FlightJob]:
     jobs: list[FlightJob] = []
     for v in variants:
+        command = stacks[v] if stacks and v in stacks else stack_command
         for f in fields:
-            sc = variant_scenario(f.scenario, v, rigs)
+            sc = variant_scenario(f.scenario, v, rigs, stacks)
             jobs.append(FlightJob(
                 key=f"{v}/{f.index:04d}", group=v, index=f.index, seed=f.seed,
                 scenario=sc.model_dump(mode="json"), out_dir=str(out_dir / "flights" / v / f"{f.index:04d}"),
-                world_digest=f.world_digest, factors=f.factors, stack_command=stack_command,
+                world_digest=f.world_digest, factors=f.factors, stack_command=command,
                 end_after_goal_s=end_after_goal_s,
             ))
     return jobs
@@ -191,6 +231,29 @@ def summarize_variant(outcomes: list[dict[str, Any]], confidence: float = 0.95, 
     }
 
 
+def paired_against(outcomes: list[dict[str, Any]], variant: str, reference: str = VARIANT_AVOIDANCE) -> dict[str, Any]:
+    """``variant`` against ``reference`` field by field, over the fields both flew without a harness
+    error: collisions and goals of each, the discordant fields, and the exact McNemar p (two-sided)."""
+    from scipy.stats import binomtest
+
+    def by_index(group: str) -> dict[int, dict[str, Any]]:
+        return {int(o["index"]): o for o in outcomes if o["group"] == group and not o.get("error")}
+
+    ref, var = by_index(reference), by_index(variant)
+    both = sorted(set(ref) & set(var))
+    out: dict[str, Any] = {"reference": reference, "variant": variant, "fields": len(both)}
+    for what in ("collision", "goal_reached"):
+        r = [bool(ref[i].get(what)) for i in both]
+        v = [bool(var[i].get(what)) for i in both]
+        only_ref = [i for i, a, b in zip(both, r, v, strict=True) if a and not b]
+        only_var = [i for i, a, b in zip(both, r, v, strict=True) if b and not a]
+        k = len(only_ref) + len(only_var)
+        p = 1.0 if k == 0 else float(binomtest(len(only_var), k, 0.5).pvalue)
+        out[what] = {"reference": sum(r), "variant": sum(v), "only_reference": only_ref, "only_variant": only_var,
+                     "exact_p": round(min(1.0, p), 6)}
+    return out
+
+
 def campaign_table(base: Scenario, cfg: CampaignConfig, fields: Sequence[FieldDraw],
                    outcomes: list[dict[str, Any]], variants: Sequence[str]) -> dict[str, Any]:
     return {
@@ -201,6 +264,7 @@ def campaign_table(base: Scenario, cfg: CampaignConfig, fields: Sequence[FieldDr
         "fields_digest": hashlib.sha256("".join(f.world_digest for f in fields).encode()).hexdigest(),
         "variants": {v: summarize_variant([o for o in outcomes if o["group"] == v], cfg.confidence, cfg.n_worst)
                      for v in variants},
+        "paired": {v: paired_against(outcomes, v) for v in variants if v != VARIANT_AVOIDANCE},
     }
 
 
@@ -217,14 +281,16 @@ def run_campaign(
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     variants = [VARIANT_AVOIDANCE, *BASELINES] if cfg.baselines else [VARIANT_AVOIDANCE]
-    variants += list(cfg.rigs)
+    variants += list(cfg.rigs) + list(cfg.stacks)
+    if len(set(variants)) != len(variants):
+        raise CampaignError(f"two campaign variants share a name: {variants}")
     # an earlier run's summary would describe flight folders this run rewrites (and look
     # complete if this one is stopped): gone before the first flight, written again at the end
     for name in SUMMARY_FILES:
         (out / name).unlink(missing_ok=True)
     t0 = time.monotonic()
     fields = draw_fields(base, cfg.flights, cfg.seed, cfg.jitter)
-    jobs = build_jobs(fields, variants, out, cfg.stack_command, cfg.end_after_goal_s, cfg.rigs)
+    jobs = build_jobs(fields, variants, out, cfg.stack_command, cfg.end_after_goal_s, cfg.rigs, cfg.stacks)
     outcomes = execute(jobs, workers=cfg.workers, scheduler=cfg.scheduler, fly_fn=fly_fn, on_done=on_done)
     wall = time.monotonic() - t0
     table = campaign_table(base, cfg, fields, outcomes, variants)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import shlex
+import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -40,22 +41,30 @@ def progress_bar(total: int, label: str, quiet: bool) -> Iterator[Callable[[dict
 
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
-    from hil.campaign.campaign import CampaignConfig, rig_variants, run_campaign
-    from hil.campaign.report import markdown_table
+    from hil.campaign.campaign import CampaignConfig, rig_variants, run_campaign, stack_variants
+    from hil.campaign.errors import CampaignError
+    from hil.campaign.report import markdown_table, paired_markdown
     from hil.scenario import load_scenario, with_rig_vehicle
 
     sc = with_rig_vehicle(load_scenario(args.scenario), args.rig, args.vehicle)
-    rigs = rig_variants(args.rig_variant)
+    try:
+        rigs = rig_variants(args.rig_variant)
+        stacks = stack_variants(args.stack_variant)
+    except CampaignError as exc:  # a bad argument: nothing has flown
+        print(f"hil: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     out = args.out or Path("runs") / "campaign" / f"{sc.name}-seed{args.seed}-n{args.flights}"
     cfg = CampaignConfig(flights=args.flights, seed=args.seed, out_dir=out, workers=args.workers,
                          scheduler=args.scheduler, baselines=args.baselines,
                          end_after_goal_s=None if args.full_flights else END_AFTER_GOAL_S,
                          stack_command=shlex.split(args.stack_command) if args.stack_command else None,
-                         rigs=rigs)
-    n_total = args.flights * ((3 if args.baselines else 1) + len(rigs))
+                         rigs=rigs, stacks=stacks)
+    n_total = args.flights * ((3 if args.baselines else 1) + len(rigs) + len(stacks))
     with progress_bar(n_total, f"campaign {sc.name}", args.quiet) as done:
         res = run_campaign(sc, cfg, on_done=done)
     print(markdown_table(res.table))
+    if res.table.get("paired"):
+        print(paired_markdown(res.table))
     print(f"{res.timing['flights']} flights in {res.timing['wall_time_s']:.0f} s "
           f"({res.timing['flights_per_minute']} flights/min); report: {res.files['campaign_md']}")
     main = res.table["variants"]["avoidance"]
@@ -113,6 +122,9 @@ def register(sub: Any) -> None:
     c.add_argument("--min-goal-rate", type=float, default=None, help="fail (exit 1) when the goal rate is below this")
     c.add_argument("--rig-variant", action="append", default=[], metavar="PRESET|FILE",
                    help="also fly the stack on this rig on the same fields (variant rig_<name>; repeatable)")
+    c.add_argument("--stack-variant", action="append", default=[], metavar="NAME=COMMAND",
+                   help="also fly this stack command line on the same fields (variant stack_<NAME>; repeatable), "
+                        "compared field by field with the avoidance variant")
     from hil.cli import add_rig_vehicle_args
 
     add_rig_vehicle_args(c)

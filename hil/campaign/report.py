@@ -49,6 +49,34 @@ def markdown_table(table: dict[str, Any]) -> str:
     return "\n".join(rows) + "\n"
 
 
+def _fields(idx: list[int], n_max: int = 12) -> str:
+    if not idx:
+        return "–"
+    shown = ", ".join(str(i) for i in idx[:n_max])
+    return shown + (f", … ({len(idx)})" if len(idx) > n_max else "")
+
+
+def paired_markdown(table: dict[str, Any]) -> str:
+    """Each variant against ``avoidance`` on the same fields (``table["paired"]``); "" when there is none."""
+    paired = table.get("paired") or {}
+    if not paired:
+        return ""
+    rows = [
+        "| variant vs avoidance | fields | collisions: avoidance / variant | collided only with avoidance "
+        "| collided only with variant | exact McNemar p | goals: avoidance / variant | goal only with avoidance "
+        "| goal only with variant | exact McNemar p |",
+        "| --- | ---: | --- | --- | --- | ---: | --- | --- | --- | ---: |",
+    ]
+    for name, d in paired.items():
+        c, g = d["collision"], d["goal_reached"]
+        rows.append(
+            f"| {name} | {d['fields']} | {c['reference']} / {c['variant']} | {_fields(c['only_reference'])} "
+            f"| {_fields(c['only_variant'])} | {c['exact_p']:.3f} | {g['reference']} / {g['variant']} "
+            f"| {_fields(g['only_reference'])} | {_fields(g['only_variant'])} | {g['exact_p']:.3f} |"
+        )
+    return "\n".join(rows) + "\n"
+
+
 def plot_histograms(table_outcomes: dict[str, list[dict[str, Any]]], key: str, xlabel: str, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(7, 4))
     any_data = False
@@ -125,7 +153,12 @@ def write_campaign_outputs(
           f"Fields digest `{table['fields_digest'][:16]}` (every variant flew the same fields). "
           f"Wall time {timing['wall_time_s']:.0f} s for {timing['flights']} flights "
           f"({timing['flights_per_minute']} flights/min).", "",
-          "![time to goal](time_to_goal.png)", "", "![min clearance](min_clearance.png)", "", "## Worst flights", ""]
+          "![time to goal](time_to_goal.png)", "", "![min clearance](min_clearance.png)", ""]
+    if table.get("paired"):
+        md += ["## Field by field against avoidance", "",
+               "The fields (by index) where only one of the two collided or reached the goal; the exact McNemar "
+               "test is a two-sided binomial test of those fields at 1/2.", "", paired_markdown(table), ""]
+    md += ["## Worst flights", ""]
     for name, v in table["variants"].items():
         md.append(f"### {name}")
         for w in v["worst"]:
