@@ -266,11 +266,6 @@ class CorridorConfig(_Strict):
         "(false: only where they will be, so the vehicle may pass behind a walker)")
     memory_s: float = Field(default=1.5, ge=0.0, description="remembered points (blind sides only)")
     memory_near_m: float = Field(default=0.3, ge=0.0, description="remembered points nearer are kept even in view")
-    memory_keep_m: float = Field(
-        default=0.0, ge=0.0,
-        description="remembered points out of view and nearer the vehicle than this are kept past memory_s, up to "
-                    "memory_keep_s (a trunk beside a vehicle that creeps past it for longer than memory_s); 0 = off")
-    memory_keep_s: float = Field(default=8.0, ge=0.0, description="see memory_keep_m")
     memory_edge_deg: float = Field(
         default=0.0, ge=0.0,
         description="remembered points within memory_edge_range_m in the outer band of this width at each side of "

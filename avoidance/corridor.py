@@ -18,9 +18,7 @@ refinement in the overlap); it differs in how that depth becomes a command:
    field of view, or nearer than ``memory_near_m``); a remembered point inside the current
    view is forgotten (the view shows nothing there now): a trunk that left
    the view while the vehicle passes it still blocks a turn toward it. Inside the view, the
-   current frame is authoritative, so a moving obstacle leaves no trail there. With
-   ``memory_keep_m`` a remembered point out of view and that near the vehicle is kept past
-   ``memory_s`` (up to ``memory_keep_s``).
+   current frame is authoritative, so a moving obstacle leaves no trail there.
 3. **Free distance along a corridor.** For a heading θ (body frame, θ > 0 is right, the
    stack's u convention) the free distance is how far a disc of radius r can
    travel along θ before it touches the ``block_k``-th point: one stray point does not
@@ -282,12 +280,6 @@ class CorridorPlanner:
         n0, e0 = position_ne
         horizon = t_ns - int(self.cfg.memory_s * 1e9)
         keep_t = (self._mem_t > horizon) & (self._mem_t < t_ns)
-        if self.cfg.memory_keep_m > 0 and len(self._mem_t):
-            # a surface beside the vehicle stays while the vehicle is near it, however long
-            # ago it left the view (it was forgotten after memory_s while the vehicle crept
-            # past it, and the next turn slid into it); the in-view rule below still drops it
-            near = np.hypot(self._mem_ne[:, 0] - n0, self._mem_ne[:, 1] - e0) < self.cfg.memory_keep_m
-            keep_t |= near & (self._mem_t > t_ns - int(self.cfg.memory_keep_s * 1e9)) & (self._mem_t < t_ns)
         old, old_t, old_st = self._mem_ne[keep_t], self._mem_t[keep_t], self._mem_stereo[keep_t]
         dn, de = old[:, 0] - n0, old[:, 1] - e0
         fwd, right = dn * c + de * s, -dn * s + de * c

@@ -509,23 +509,3 @@ def test_squeeze_radii_must_descend_between_the_radii() -> None:
         with pytest.raises(ValueError, match="squeeze_radii_m"):
             CorridorConfig(radius_m=0.55, min_radius_m=0.45, squeeze_radii_m=bad)
     assert CorridorConfig(radius_m=0.65, min_radius_m=0.45, comfort_radius_m=0.9, squeeze_radii_m=[0.6, 0.5])
-
-
-@FAST
-@given(st.floats(0.5, 1.1), st.floats(2.0, 7.0), st.floats(1.6, 7.5))
-def test_memory_keep_holds_a_trunk_beside_the_vehicle_past_memory_s(near_m: float, far_m: float, later_s: float) -> None:
-    """A trunk seen at 20 deg right, then out of view once the vehicle yaws 90 deg left: with
-    ``memory_keep_m`` it is remembered while it is near, up to ``memory_keep_s``; a far one is not."""
-    cfg = CC.model_copy(update={"memory_keep_m": 1.2, "memory_keep_s": 8.0})
-    for keep, law in ((True, CorridorPlanner(cfg, AV, VIEW_HALF)), (False, planner())):
-        b = math.radians(20.0)
-        pts = np.concatenate([trunk_points(near_m * math.cos(b), near_m * math.sin(b), 0.1),
-                              trunk_points(far_m * math.cos(b), far_m * math.sin(b), 0.1)])
-        law._remember(pts, (0.0, 0.0), 0.0, 0)
-        t = int(later_s * 1e9)
-        got = law._remember(np.zeros((0, 2)), (0.0, 0.0), -math.pi / 2, t)  # yawed left: both out of view
-        rng = np.hypot(got[:, 0], got[:, 1]) if len(got) else np.zeros(0)
-        assert not (rng > 1.2).any()  # past memory_s the far trunk is gone either way
-        assert (len(got) > 0) == keep  # the near one stays only with memory_keep_m
-        if keep:
-            assert float(rng.min()) < near_m + 0.01
