@@ -187,10 +187,6 @@ class CorridorConfig(_Strict):
     comfort_cost: float = Field(default=0.35, ge=0.0, description="cost (rad) of a heading whose comfortable corridor is not free")
     radius_m: float = Field(default=0.55, gt=0.0, description="half-width of the swept corridor (vehicle radius + margin)")
     min_radius_m: float = Field(default=0.45, gt=0.0, description="squeeze half-width, used when no heading fits radius_m")
-    squeeze_radii_m: list[float] = Field(
-        default_factory=list,
-        description="half-widths tried in this order after radius_m and before min_radius_m when no heading fits "
-                    "(descending, between the two); empty = straight from radius_m to min_radius_m")
     band_m: float = Field(default=0.6, gt=0.0, description="points within this height of the vehicle can be hit")
     ground_clearance_m: float = Field(default=0.5, ge=0.0, description="points lower above the ground are the ground")
     max_range_m: float = Field(default=20.0, gt=0.0, description="farther points are ignored")
@@ -287,10 +283,6 @@ class CorridorConfig(_Strict):
     def _radii(self) -> CorridorConfig:
         if not self.min_radius_m <= self.radius_m <= self.comfort_radius_m:
             raise ValueError("radii must satisfy min_radius_m <= radius_m <= comfort_radius_m")
-        steps = [self.radius_m, *self.squeeze_radii_m, self.min_radius_m]
-        if any(not a > b for a, b in zip(steps[:-1], steps[1:], strict=True)) and self.squeeze_radii_m:
-            raise ValueError(f"squeeze_radii_m {self.squeeze_radii_m} must descend strictly between "
-                             f"radius_m {self.radius_m} and min_radius_m {self.min_radius_m}")
         return self
 
 

@@ -27,7 +27,7 @@ refinement in the overlap); it differs in how that depth becomes a command:
 4. **Choice.** A heading is feasible when its free distance reaches
    ``min(required_free_m, distance to the goal)`` for the corridor of radius ``radius_m``
    (``min_radius_m``, a squeeze through a narrow gap, when no heading is feasible at
-   ``radius_m``; the ``squeeze_radii_m``, when set, are tried in order before it). A heading whose wider ``comfort_radius_m`` corridor is not free pays
+   ``radius_m``). A heading whose wider ``comfort_radius_m`` corridor is not free pays
    ``comfort_cost`` (radians of the cost below): a wide gap beats a tight one, but a short
    squeeze still beats a long detour. Among feasible headings the one with the
    least ``|ψ − ψ_goal| + switch_cost·|ψ − ψ_chosen before|`` wins (the second term damps
@@ -420,10 +420,8 @@ class CorridorPlanner:
         cfg = self.cfg
         radius = cfg.radius_m
         free = self._free(pts, cand, radius)
-        for r in [*cfg.squeeze_radii_m, cfg.min_radius_m]:
-            if (free >= need).any() or not r < radius:
-                break
-            radius = r
+        if not (free >= need).any() and cfg.min_radius_m < cfg.radius_m:
+            radius = cfg.min_radius_m
             free = self._free(pts, cand, radius)
         tight = np.zeros_like(cand)
         if cfg.comfort_cost > 0 and cfg.comfort_radius_m > radius:

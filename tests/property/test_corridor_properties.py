@@ -474,38 +474,3 @@ def test_the_push_is_repel_mps_at_the_vehicles_radius() -> None:
     motion, v = pl._repel(np.array([[0.0, 0.625], [0.0, 0.625]]), 0.0, 0.0, 0.0)
     assert v == pytest.approx(0.15)
     assert pl._repel(np.array([[0.0, 0.35]]), 0.0, 0.0, 1.0) == (None, 1.0)
-
-
-def _row_with_gap(gap_half_m: float, fwd_m: float = 2.0, trunk_r: float = 0.15) -> np.ndarray:
-    """Touching trunks across the whole view at ``fwd_m``, with one gap of half-width ``gap_half_m``
-    straight ahead: the only way on is through it."""
-    centres = np.arange(gap_half_m + trunk_r, 8.0, 2 * trunk_r)
-    return np.concatenate([trunk_points(fwd_m, s * c, trunk_r) for c in centres for s in (1.0, -1.0)])
-
-
-@FAST
-@given(st.floats(0.47, 0.9))
-def test_squeeze_radii_are_tried_widest_first(gap_half_m: float) -> None:
-    steps = [0.65, 0.55, 0.45]
-    assume(all(abs(gap_half_m - r) > 0.015 for r in steps))
-    cfg = CC.model_copy(update={"radius_m": 0.65, "squeeze_radii_m": [0.55], "min_radius_m": 0.45,
-                                "comfort_radius_m": 0.9})
-    law = CorridorPlanner(cfg, AV, VIEW_HALF)
-    cand = law.candidates()
-    radius, free, _ = law._corridors(_row_with_gap(gap_half_m), cand, 3.0)
-    fits = [r for r in steps if r < gap_half_m]
-    assert radius == (fits[0] if fits else 0.45)
-    if fits:
-        assert float(np.max(free)) >= 3.0
-    # without squeeze radii, a gap too narrow for radius_m is flown at min_radius_m (the shipped rule)
-    plain = CorridorPlanner(CC.model_copy(update={"radius_m": 0.65, "min_radius_m": 0.45, "comfort_radius_m": 0.9}),
-                            AV, VIEW_HALF)
-    r_plain, _, _ = plain._corridors(_row_with_gap(gap_half_m), cand, 3.0)
-    assert r_plain == (0.65 if gap_half_m > 0.65 else 0.45)
-
-
-def test_squeeze_radii_must_descend_between_the_radii() -> None:
-    for bad in ([0.6], [0.5, 0.52], [0.45]):
-        with pytest.raises(ValueError, match="squeeze_radii_m"):
-            CorridorConfig(radius_m=0.55, min_radius_m=0.45, squeeze_radii_m=bad)
-    assert CorridorConfig(radius_m=0.65, min_radius_m=0.45, comfort_radius_m=0.9, squeeze_radii_m=[0.6, 0.5])
