@@ -203,6 +203,13 @@ class CorridorConfig(_Strict):
     heading_step_deg: float = Field(default=2.0, gt=0.0, le=20.0, description="candidate heading grid")
     view_margin_deg: float = Field(default=8.0, ge=0.0, description="candidates stop this far inside the view's edges")
     yaw_rate_max_dps: float = Field(default=90.0, gt=0.0, description="commanded course rate limit")
+    motion_view_deg: float = Field(
+        default=0.0, ge=0.0, le=90.0,
+        description="the velocity's direction is kept within this angle of the vehicle's present nose, and the "
+                    "speed is the one that the free distance along that direction allows; the yaw setpoint stays "
+                    "the course (the autopilot turns the nose at MPC_YAWRAUTO_MAX, 45 deg/s, while the course may "
+                    "turn at yaw_rate_max_dps: the velocity would run ahead of the nose, toward the side the "
+                    "cameras do not see yet); 0 = off")
     brake_tau_s: float = Field(default=0.6, gt=0.0, description="velocity decay time constant when braking (1/MPC_XY_VEL_P_ACC)")
     reaction_s: float = Field(default=0.3, ge=0.0, description="frame period + latency + control lag before braking")
     stop_margin_m: float = Field(default=0.6, ge=0.0, description="free distance kept when braking")

@@ -376,13 +376,14 @@ class CorridorPlanner:
         course = chosen if blocked else self._rate_limited(chosen, dt_s)
         self.course_prev = course
         th_course = wrap_pi(course - yaw_rad)
-        free_course = self._free_course(pts, th_course, radius)
-        v = 0.0 if blocked else self._speed(pts, free_course, th_course, yaw_rad, velocity_ne_mps, dist)
-        motion: float | None = None
+        th_move = self._move_bearing(th_course, blocked)
+        free_course = self._free_course(pts, th_move, radius)
+        v = 0.0 if blocked else self._speed(pts, free_course, th_move, yaw_rad, velocity_ne_mps, dist)
+        motion: float | None = None if th_move == th_course else wrap_pi(yaw_rad + th_move)
         if blocked:
             motion, v = self._retreat(pts, yaw_rad, v)
         elif cfg.repel_range_m > 0:
-            motion, v = self._repel(pts, yaw_rad, course, v)
+            motion, v = self._repel(pts, yaw_rad, course if motion is None else motion, v)
         return CorridorCommand(course, v, self._p_coll(pts), chosen, free_course, blocked, int(pts.shape[0]),
                                motion)
 
@@ -463,6 +464,15 @@ class CorridorPlanner:
         assert self.course_prev is not None  # step() sets it first
         max_step = math.radians(self.cfg.yaw_rate_max_dps) * max(dt_s, 1e-3)
         return wrap_pi(self.course_prev + float(np.clip(wrap_pi(chosen - self.course_prev), -max_step, max_step)))
+
+    def _move_bearing(self, th_course: float, blocked: bool) -> float:
+        """The velocity's bearing from the nose (body frame): the course's, or, with
+        ``motion_view_deg``, the course's clipped to that angle either side of the nose (not
+        while blocked: backing off goes where it must)."""
+        lim = math.radians(self.cfg.motion_view_deg)
+        if blocked or lim <= 0.0 or abs(th_course) <= lim:
+            return th_course
+        return math.copysign(lim, th_course)
 
     def _free_course(self, pts: F64, th_course: float, radius: float) -> float:
         """The free distance along the commanded course (body frame); a course outside the

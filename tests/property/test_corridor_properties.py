@@ -474,3 +474,74 @@ def test_the_push_is_repel_mps_at_the_vehicles_radius() -> None:
     motion, v = pl._repel(np.array([[0.0, 0.625], [0.0, 0.625]]), 0.0, 0.0, 0.0)
     assert v == pytest.approx(0.15)
     assert pl._repel(np.array([[0.0, 0.35]]), 0.0, 0.0, 1.0) == (None, 1.0)
+
+
+LOOK = {"motion_view_deg": 20.0}
+
+
+def _course_ahead_of_nose(pts: np.ndarray, c: CorridorConfig, ahead_deg: float, goal_deg: float):
+    """One step with the previous course ``ahead_deg`` right of the nose (the autopilot turns the
+    nose at 45 deg/s while the course may turn at 90): the goal at ``goal_deg`` (body frame)."""
+    pl = CorridorPlanner(c, AV, VIEW_HALF)
+    pl.course_prev = math.radians(ahead_deg)
+    pl.chosen_prev = math.radians(ahead_deg)
+    g = math.radians(goal_deg)
+    return pl.step(pts, (0.0, 0.0), 0.0, (20.0 * math.cos(g), 20.0 * math.sin(g)), 1_000_000_000)
+
+
+@FAST
+@given(
+    st.lists(st.tuples(st.floats(0.8, 9.0), st.floats(-5.0, 5.0), st.floats(0.1, 0.4)), min_size=0, max_size=8),
+    st.floats(-50.0, 50.0), st.floats(-60.0, 60.0), st.floats(5.0, 40.0),
+)
+@example(trunks=[], ahead_deg=40.0, goal_deg=60.0, view_deg=20.0)  # a free field, the course 40 deg ahead
+def test_the_velocity_stays_within_motion_view_deg_of_the_nose(
+    trunks: list[tuple[float, float, float]], ahead_deg: float, goal_deg: float, view_deg: float
+) -> None:
+    """``motion_view_deg``: whatever the scene and however far the course has run ahead of the
+    nose, the velocity points within that angle of the nose, the yaw setpoint (the course) is the
+    option-off one, and the speed is one the vehicle can stop from along the velocity's direction."""
+    pts = [trunk_points(f, r, rad) for f, r, rad in trunks]
+    p = np.concatenate(pts) if pts else np.zeros((0, 2))
+    on = _course_ahead_of_nose(p, CC.model_copy(update={"motion_view_deg": view_deg}), ahead_deg, goal_deg)
+    off = _course_ahead_of_nose(p, CC, ahead_deg, goal_deg)
+    assert on.course_rad == off.course_rad and on.chosen_rad == off.chosen_rad and on.blocked == off.blocked
+    if on.blocked:
+        return
+    assert abs(math.degrees(on.velocity_course_rad)) <= view_deg + 1e-9
+    if abs(math.degrees(off.course_rad)) <= view_deg:
+        assert on.velocity_course_rad == off.velocity_course_rad and on.speed_mps == off.speed_mps
+    if on.speed_mps > 0:
+        free_move = float(free_distance(p, np.array([on.velocity_course_rad]), CC.radius_m, CC.block_k,
+                                        CC.lookahead_m)[0]) if len(p) else CC.lookahead_m
+        assert on.speed_mps * (CC.reaction_s + CC.brake_tau_s) + CC.stop_margin_m <= free_move + 1e-9
+
+
+def test_a_surface_on_the_turning_side_slows_a_velocity_kept_near_the_nose() -> None:
+    """The course (and the goal) 45 deg right of the nose and free; a trunk 1.4 m ahead, 10 deg
+    right: with the option off the vehicle flies the free course at full speed; with it on it flies
+    the 20 deg direction, whose corridor the trunk blocks, so it slows to what stopping there allows."""
+    tr = trunk_points(1.4 * math.cos(math.radians(10.0)), 1.4 * math.sin(math.radians(10.0)), 0.2)
+    off = _course_ahead_of_nose(tr, CC, 45.0, 45.0)
+    on = _course_ahead_of_nose(tr, CC.model_copy(update=LOOK), 45.0, 45.0)
+    assert off.speed_mps == pytest.approx(AV.v_max_mps)
+    assert math.degrees(on.velocity_course_rad) == pytest.approx(20.0)
+    assert on.speed_mps < 0.5 * off.speed_mps
+
+
+@FAST
+@given(
+    st.lists(st.tuples(st.floats(0.8, 9.0), st.floats(-5.0, 5.0), st.floats(0.1, 0.4)), min_size=0, max_size=8),
+    st.floats(-50.0, 50.0), st.floats(-60.0, 60.0),
+)
+def test_motion_view_mirrored_scene_gives_mirrored_velocity(
+    trunks: list[tuple[float, float, float]], ahead_deg: float, goal_deg: float
+) -> None:
+    pts = [trunk_points(f, r, rad) for f, r, rad in trunks]
+    p = np.concatenate(pts) if pts else np.zeros((0, 2))
+    c = CC.model_copy(update=LOOK)
+    a = _course_ahead_of_nose(p, c, ahead_deg, goal_deg)
+    b = _course_ahead_of_nose(p * np.array([1.0, -1.0]), c, -ahead_deg, -goal_deg)
+    assume(not (abs(a.chosen_rad + b.chosen_rad) > 1e-6 and abs(abs(a.chosen_rad) - abs(b.chosen_rad)) < 1e-6))
+    assert b.velocity_course_rad == pytest.approx(-a.velocity_course_rad, abs=1e-9)
+    assert b.speed_mps == pytest.approx(a.speed_mps, abs=1e-9)
