@@ -210,6 +210,14 @@ class CorridorConfig(_Strict):
                     "the course (the autopilot turns the nose at MPC_YAWRAUTO_MAX, 45 deg/s, while the course may "
                     "turn at yaw_rate_max_dps: the velocity would run ahead of the nose, toward the side the "
                     "cameras do not see yet); 0 = off")
+    turn_slow_deg: float = Field(
+        default=0.0, ge=0.0, lt=90.0,
+        description="the speed is scaled down while the commanded velocity, or the actual one above 0.3 m/s, "
+                    "points more than this far from the vehicle's present nose: linearly to 0 at turn_stop_deg, so "
+                    "the vehicle turns where it stands instead of sliding toward a side the cameras do not see "
+                    "(the nose turns at MPC_YAWRAUTO_MAX, 45 deg/s, behind a course that turns at "
+                    "yaw_rate_max_dps); not while blocked; 0 = off")
+    turn_stop_deg: float = Field(default=45.0, gt=0.0, le=180.0, description="see turn_slow_deg")
     brake_tau_s: float = Field(default=0.6, gt=0.0, description="velocity decay time constant when braking (1/MPC_XY_VEL_P_ACC)")
     reaction_s: float = Field(default=0.3, ge=0.0, description="frame period + latency + control lag before braking")
     stop_margin_m: float = Field(default=0.6, ge=0.0, description="free distance kept when braking")
@@ -290,6 +298,8 @@ class CorridorConfig(_Strict):
     def _radii(self) -> CorridorConfig:
         if not self.min_radius_m <= self.radius_m <= self.comfort_radius_m:
             raise ValueError("radii must satisfy min_radius_m <= radius_m <= comfort_radius_m")
+        if self.turn_slow_deg > 0 and not self.turn_stop_deg > self.turn_slow_deg:
+            raise ValueError("turn_stop_deg must be greater than turn_slow_deg when turn_slow_deg > 0")
         return self
 
 

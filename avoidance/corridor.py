@@ -493,7 +493,7 @@ class CorridorPlanner:
     ) -> float:
         """The speed along the commanded course when not blocked: one it can stop from along
         the course and along every direction it sweeps from its present velocity to the
-        course, at most V_max and arrival_gain·distance."""
+        course, at most V_max and arrival_gain·distance, scaled by :meth:`_turn_factor`."""
         cfg, av = self.cfg, self.avoid
         v = min(av.v_max_mps, self.safe_speed(free_course))
         if velocity_ne_mps is not None and math.hypot(*velocity_ne_mps) > 0.3:
@@ -519,7 +519,20 @@ class CorridorPlanner:
             near = (np.hypot(mp[:, 0], mp[:, 1]) < cfg.moving_slow_range_m) & (mp[:, 0] > 0.0)
             if near.any():
                 v = min(v, cfg.moving_slow_mps)
-        return v
+        return v * self._turn_factor(th_course, yaw_rad, velocity_ne_mps)
+
+    def _turn_factor(self, th_course: float, yaw_rad: float, velocity_ne_mps: tuple[float, float] | None) -> float:
+        """``turn_slow_deg``: 1 while the commanded velocity (``th_course``, body frame) and the
+        actual one (above 0.3 m/s) point within that angle of the nose, falling linearly to 0 at
+        ``turn_stop_deg``; 1 when the option is off."""
+        cfg = self.cfg
+        if cfg.turn_slow_deg <= 0:
+            return 1.0
+        off = abs(th_course)
+        if velocity_ne_mps is not None and math.hypot(*velocity_ne_mps) > 0.3:
+            off = max(off, abs(wrap_pi(math.atan2(velocity_ne_mps[1], velocity_ne_mps[0]) - yaw_rad)))
+        lo, hi = math.radians(cfg.turn_slow_deg), math.radians(cfg.turn_stop_deg)
+        return float(np.clip((hi - off) / (hi - lo), 0.0, 1.0))
 
     def _repel(self, pts: F64, yaw_rad: float, course: float, v: float) -> tuple[float | None, float]:
         """``repel_range_m``: the velocity (direction NED, speed) of the course at ``v`` plus a push

@@ -545,3 +545,69 @@ def test_motion_view_mirrored_scene_gives_mirrored_velocity(
     assume(not (abs(a.chosen_rad + b.chosen_rad) > 1e-6 and abs(abs(a.chosen_rad) - abs(b.chosen_rad)) < 1e-6))
     assert b.velocity_course_rad == pytest.approx(-a.velocity_course_rad, abs=1e-9)
     assert b.speed_mps == pytest.approx(a.speed_mps, abs=1e-9)
+
+
+TURN = {"turn_slow_deg": 15.0, "turn_stop_deg": 45.0}
+
+
+def _turning(pts: np.ndarray, c: CorridorConfig, ahead_deg: float, goal_deg: float, vel_deg: float, speed: float):
+    """One step with the previous course ``ahead_deg`` right of the nose and the vehicle's actual
+    velocity ``speed`` m/s at ``vel_deg`` (body frame); the goal at ``goal_deg``."""
+    pl = CorridorPlanner(c, AV, VIEW_HALF)
+    pl.course_prev = pl.chosen_prev = math.radians(ahead_deg)
+    g, w = math.radians(goal_deg), math.radians(vel_deg)
+    return pl.step(pts, (0.0, 0.0), 0.0, (20.0 * math.cos(g), 20.0 * math.sin(g)), 1_000_000_000,
+                   velocity_ne_mps=(speed * math.cos(w), speed * math.sin(w)))
+
+
+@FAST
+@given(
+    st.lists(st.tuples(st.floats(0.8, 9.0), st.floats(-5.0, 5.0), st.floats(0.1, 0.4)), min_size=0, max_size=8),
+    st.floats(-60.0, 60.0), st.floats(-60.0, 60.0), st.floats(-90.0, 90.0), st.floats(0.0, 2.5),
+)
+@example(trunks=[], ahead_deg=50.0, goal_deg=60.0, vel_deg=0.0, speed=1.0)  # free field, the course 50 deg ahead
+@example(trunks=[], ahead_deg=0.0, goal_deg=0.0, vel_deg=-50.0, speed=1.5)  # sliding sideways, course ahead
+def test_turn_slow_only_slows_and_stops_a_velocity_far_from_the_nose(
+    trunks: list[tuple[float, float, float]], ahead_deg: float, goal_deg: float, vel_deg: float, speed: float
+) -> None:
+    """``turn_slow_deg``: the yaw setpoint, the choice, the blocked state and the velocity's
+    direction are the option-off ones; the speed is never above the option-off speed; it is the
+    option-off speed while the commanded and the actual velocity (above 0.3 m/s) point within
+    turn_slow_deg of the nose, and 0 once either points turn_stop_deg or more from it."""
+    pts = [trunk_points(f, r, rad) for f, r, rad in trunks]
+    p = np.concatenate(pts) if pts else np.zeros((0, 2))
+    on = _turning(p, CC.model_copy(update=TURN), ahead_deg, goal_deg, vel_deg, speed)
+    off = _turning(p, CC, ahead_deg, goal_deg, vel_deg, speed)
+    assert (on.course_rad, on.chosen_rad, on.blocked) == (off.course_rad, off.chosen_rad, off.blocked)
+    if on.blocked:
+        assert (on.speed_mps, on.velocity_course_rad) == (off.speed_mps, off.velocity_course_rad)
+        return
+    assert on.velocity_course_rad == off.velocity_course_rad
+    assert on.speed_mps <= off.speed_mps + 1e-12
+    off_nose = abs(math.degrees(off.velocity_course_rad))
+    if speed > 0.3:
+        off_nose = max(off_nose, abs(vel_deg))
+    if off_nose <= TURN["turn_slow_deg"]:
+        assert on.speed_mps == pytest.approx(off.speed_mps, abs=1e-12)
+    if off_nose >= TURN["turn_stop_deg"]:
+        assert on.speed_mps == 0.0
+
+
+def test_turn_slow_halves_the_speed_halfway_and_mirrors() -> None:
+    """A free field with the goal and the previous course 30 deg right of the nose (halfway from
+    15 to 45 deg): half the option-off speed; the mirrored case gives the same speed, mirrored."""
+    c = CC.model_copy(update=TURN)
+    none = np.zeros((0, 2))
+    off = _turning(none, CC, 30.0, 30.0, 0.0, 0.0)
+    on = _turning(none, c, 30.0, 30.0, 0.0, 0.0)
+    assert math.degrees(on.velocity_course_rad) == pytest.approx(30.0)
+    assert on.speed_mps == pytest.approx(0.5 * off.speed_mps) and off.speed_mps > 1.0
+    mirror = _turning(none, c, -30.0, -30.0, 0.0, 0.0)
+    assert mirror.speed_mps == pytest.approx(on.speed_mps)
+    assert mirror.velocity_course_rad == pytest.approx(-on.velocity_course_rad)
+
+
+def test_turn_stop_must_lie_beyond_turn_slow() -> None:
+    with pytest.raises(ValueError, match="turn_stop_deg"):
+        CorridorConfig(turn_slow_deg=40.0, turn_stop_deg=30.0)
+    assert CorridorConfig(turn_slow_deg=0.0, turn_stop_deg=10.0).turn_slow_deg == 0.0
