@@ -40,7 +40,8 @@ def cmd_train(args: argparse.Namespace) -> int:
                                           varied=args.harness_varied,
                                           flight_worlds=args.harness_flight_worlds,
                                           people_worlds=args.harness_people,
-                                          close_worlds=args.harness_close)
+                                          close_worlds=args.harness_close,
+                                          trunk_worlds=args.harness_trunks)
         suffix = "_harness"
     _log(f"train {len(data)} images ({data.style}), val {len(val)} ({val.style})")
     init_from = Path(args.init_from) if args.init_from else None
@@ -64,7 +65,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 def harness_training_data(
     run: Path, procedural: DepthSet, n_worlds: int, poses: int, procedural_fraction: float,
     seed: int, varied: bool = False, flight_worlds: int = 0, people_worlds: int = 0,
-    close_worlds: int = 0,
+    close_worlds: int = 0, trunk_worlds: int = 0,
 ) -> tuple[DepthSet, DepthSet]:
     """Fine-tuning data: vehicle/ worlds (HARNESS_TRAIN_WORLDS, or with ``varied``
     HARNESS_VARIED_WORLDS; train seeds) through the vehicle's rig at 160x120, plus a seeded
@@ -75,7 +76,9 @@ def harness_training_data(
     so the network learns the wide rig's perspective too. ``people_worlds`` more worlds (seeds
     from HARNESS_PEOPLE_SEED0) of the training-only people variants (HARNESS_PEOPLE_WORLDS).
     ``close_worlds`` more worlds (seeds from HARNESS_CLOSE_SEED0) of HARNESS_CLOSE_WORLDS, seen
-    from 0.6-3 m of their beams, slabs, boxes and walls (harness_data.close_poses)."""
+    from 0.6-3 m of their beams, slabs, boxes and walls (harness_data.close_poses).
+    ``trunk_worlds`` more worlds (seeds from HARNESS_TRUNK_SEED0) of HARNESS_TRUNK_WORLDS, seen
+    from 0.3-1.5 m of their trunks (harness_data.trunk_poses)."""
     from depthtrain.harness_data import (
         HARNESS_CLOSE_SEED0,
         HARNESS_CLOSE_WORLDS,
@@ -84,6 +87,8 @@ def harness_training_data(
         HARNESS_PEOPLE_WORLDS,
         HARNESS_TRAIN_SEED0,
         HARNESS_TRAIN_WORLDS,
+        HARNESS_TRUNK_SEED0,
+        HARNESS_TRUNK_WORLDS,
         HARNESS_VAL_SEED0,
         HARNESS_VARIED_WORLDS,
         cached_harness_set,
@@ -100,7 +105,9 @@ def harness_training_data(
               ("--harness-people", people_worlds, HARNESS_PEOPLE_SEED0, "people", "people",
                HARNESS_PEOPLE_WORLDS, "sim", "line"),
               ("--harness-close", close_worlds, HARNESS_CLOSE_SEED0, "close-up", "close",
-               HARNESS_CLOSE_WORLDS, "sim", "close")]
+               HARNESS_CLOSE_WORLDS, "sim", "close"),
+              ("--harness-trunks", trunk_worlds, HARNESS_TRUNK_SEED0, "trunk close-up", "trunk",
+               HARNESS_TRUNK_WORLDS, "sim", "trunk")]
     for i, (flag, n_a, seed0_a, *_) in enumerate(splits):
         for _, n_b, seed0_b, what, *_ in splits[i + 1:]:
             if n_a > 0 and n_b > 0 and seed0_a + n_a > seed0_b:
@@ -180,6 +187,9 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--harness-close", type=int, default=0,
                    help="add N training-only close-up harness worlds (obstacles3d, boxes, walls seen "
                         "from 0.6-3 m of their beams, slabs, boxes and walls)")
+    t.add_argument("--harness-trunks", type=int, default=0,
+                   help="add N training-only trunk close-up harness worlds (dense, thick and thin "
+                        "forests seen from 0.3-1.5 m of a trunk, anywhere across the view)")
     t.add_argument("--harness-people", type=int, default=0,
                    help="add N training-only harness worlds with people (capsules in bark and wall "
                         "textures among trees; never the moving preset's cloth)")

@@ -64,6 +64,14 @@ HARNESS_CLOSE_SEED0 = 68_000
 HARNESS_CLOSE_WORLDS: tuple[str, ...] = ("obstacles3d", "boxes", "walls")
 #: the obstacle roles a close-up view is aimed at (any role where a preset has none of these)
 CLOSE_ROLES: tuple[str, ...] = ("beam", "overhang", "post", "box", "wall")
+#: first world seed of the training-only trunk close-up worlds (``--harness-trunks``), after the
+#: close-up seeds, before the validation ones
+HARNESS_TRUNK_SEED0 = 69_000
+#: forests whose trunks the trunk close-ups look at from 0.3-1.5 m of the bark, anywhere across
+#: both cameras (:func:`trunk_poses`): in forest_dense the vehicle is hit by trunks 0.4-1 m away
+#: near the view's edges, which every set of weights read 1.5-2x too far (docs/stack.md,
+#: nineteenth session); the line poses never come nearer than 0.5 m
+HARNESS_TRUNK_WORLDS: tuple[str, ...] = ("forest_25_dense", "forest_25_thick", "forest_25_thin")
 
 #: more varied training presets (``--harness-varied``): trunk radii from 6 cm to 0.8 m, denser
 #: and bigger boxes, more walls with more gaps (all with the vehicle's textures; never the
@@ -145,12 +153,14 @@ def harness_poses(sim: Any, world: Any, n: int, rng: np.random.Generator, cleara
 
 
 def close_poses(sim: Any, world: Any, n: int, rng: np.random.Generator, clearance_m: float = 0.35,
-                range_m: tuple[float, float] = (0.6, 3.0)) -> list[Pose]:
-    """Close-up poses: each looks at a random obstacle (of :data:`CLOSE_ROLES` where the world
-    has any) from ``range_m`` of its centre's nearest point on its footprint, at flight altitude
-    with noise, the heading at it within ±0.6 rad (so it lands in either camera and across the
-    overlap), small pitch; a pose nearer than ``clearance_m`` to any obstacle is refused."""
-    obs = [o for o in world.obstacles if o.role in CLOSE_ROLES] or list(world.obstacles)
+                range_m: tuple[float, float] = (0.6, 3.0), roles: Sequence[str] = CLOSE_ROLES,
+                heading_spread_rad: float = 0.6) -> list[Pose]:
+    """Close-up poses: each looks at a random obstacle (of ``roles`` where the world has any)
+    from ``range_m`` of its centre's nearest point on its footprint, at flight altitude with
+    noise, the heading at it within ±``heading_spread_rad`` (0.6: it lands in either camera and
+    across the overlap), small pitch; a pose nearer than ``clearance_m`` to any obstacle is
+    refused."""
+    obs = [o for o in world.obstacles if o.role in roles] or list(world.obstacles)
     if not obs:
         return harness_poses(sim, world, n, rng)
 
@@ -170,26 +180,38 @@ def close_poses(sim: Any, world: Any, n: int, rng: np.random.Generator, clearanc
         dist = half + float(rng.uniform(*range_m))
         pos = np.array([cx - dist * math.cos(bearing), cy - dist * math.sin(bearing),
                         world.spec.flight_altitude_m + rng.normal(0, 0.3)])
-        pose = Pose(pos, bearing + float(rng.uniform(-0.6, 0.6)), float(rng.normal(0.06, 0.04)))
+        pose = Pose(pos, bearing + float(rng.uniform(-heading_spread_rad, heading_spread_rad)),
+                    float(rng.normal(0.06, 0.04)))
         _place(sim, pose)
         return None if sim.min_clearance_m() < clearance_m else pose
 
     return sample_poses(n, 60 * n, propose)
 
 
+def trunk_poses(sim: Any, world: Any, n: int, rng: np.random.Generator) -> list[Pose]:
+    """Trunk close-ups: :func:`close_poses` aimed at trees from 0.3-1.5 m of the bark, the
+    heading within ±1.0 rad of the trunk (it lands anywhere in either camera, out to the edges of
+    the 112° view), the vehicle's body at least 5 cm from any surface."""
+    return close_poses(sim, world, n, rng, clearance_m=0.05, range_m=(0.3, 1.5), roles=("tree",),
+                       heading_spread_rad=1.0)
+
+
 #: pose samplers of the harness splits (``render_harness_set(..., poses=)``)
-POSE_SAMPLERS: dict[str, Callable[..., list[Pose]]] = {"line": harness_poses, "close": close_poses}
+POSE_SAMPLERS: dict[str, Callable[..., list[Pose]]] = {
+    "line": harness_poses, "close": close_poses, "trunk": trunk_poses}
 
 
-def captures_along_line(cfg: Any, world: Any, world_seed: int, n: int, seed: int = 0) -> tuple[list[Pose], list[Any]]:
-    """``n`` poses along the start->goal line of ``world`` (:func:`harness_poses`, seeded by
-    ``seed`` and ``world_seed``) and the rig's captures (``frame_images``) at each."""
+def captures_along_line(cfg: Any, world: Any, world_seed: int, n: int, seed: int = 0,
+                        poses: str = "line") -> tuple[list[Pose], list[Any]]:
+    """``n`` poses of ``world`` (:data:`POSE_SAMPLERS` ``poses``; "line": along the start->goal
+    line, :func:`harness_poses`), seeded by ``seed`` and ``world_seed``, and the rig's captures
+    (``frame_images``) at each."""
     from vehicle.sim import Simulation
 
     rng = np.random.default_rng([seed, world_seed, 11])
     with Simulation(cfg, world, seed=world_seed) as sim:
         sky = sky_limit_m(sim.rig)
-        chosen = harness_poses(sim, world, n, rng)
+        chosen = POSE_SAMPLERS[poses](sim, world, n, rng)
         caps = []
         for pose in chosen:
             _place(sim, pose)

@@ -27,6 +27,8 @@ import numpy as np
 
 ROLE_CHECK_SEED0 = 82_000
 RANGE_BINS_M: tuple[float, ...] = (0.0, 3.0, 8.0)
+#: ``--near``: the first bin split where the trunk close-ups matter (contacts come within 1 m)
+NEAR_BINS_M: tuple[float, ...] = (0.0, 1.0, 1.5, 3.0, 8.0)
 
 
 def role_mask(with_role: np.ndarray, without: np.ndarray) -> np.ndarray:
@@ -35,9 +37,11 @@ def role_mask(with_role: np.ndarray, without: np.ndarray) -> np.ndarray:
     return (with_role > 0) & ((without <= 0) | (with_role < without - 0.05))
 
 
-def render_role_set(preset: str, n_worlds: int, poses: int, seed: int = 0) -> list[dict[str, Any]]:
+def render_role_set(preset: str, n_worlds: int, poses: int, seed: int = 0,
+                    sampler: str = "line") -> list[dict[str, Any]]:
     """Captures of ``preset`` worlds: per pose the two images, their true depth, and per role the
-    mask of its pixels in each image."""
+    mask of its pixels in each image (``sampler``: harness_data.POSE_SAMPLERS, "line" along the
+    start->goal line, "trunk" close-ups of trunks)."""
     from depthtrain.harness_data import captures_along_line, captures_at, harness_world
     from vehicle.rig import RigConfig
     from vehicle.sim import SimConfig
@@ -47,7 +51,7 @@ def render_role_set(preset: str, n_worlds: int, poses: int, seed: int = 0) -> li
     for ws in range(ROLE_CHECK_SEED0, ROLE_CHECK_SEED0 + n_worlds):
         world: Any = harness_world(preset, ws)
         roles = sorted({o.role for o in world.obstacles})
-        chosen, caps = captures_along_line(cfg, world, ws, poses, seed)
+        chosen, caps = captures_along_line(cfg, world, ws, poses, seed, poses=sampler)
         masks: dict[str, list[list[np.ndarray]]] = {}
         for role in roles:
             bare = dataclasses.replace(world, obstacles=tuple(o for o in world.obstacles if o.role != role))
@@ -59,7 +63,8 @@ def render_role_set(preset: str, n_worlds: int, poses: int, seed: int = 0) -> li
     return out
 
 
-def evaluate(captures: list[dict[str, Any]], weights: Path | None) -> dict[str, Any]:
+def evaluate(captures: list[dict[str, Any]], weights: Path | None,
+             bins: tuple[float, ...] = RANGE_BINS_M) -> dict[str, Any]:
     """Per role and range bin: pixels, median refined / true depth, share within 1.25x, share
     more than 1.5x too far."""
     from avoidance.depthnet.estimator import CnnDepthEstimator
@@ -75,7 +80,7 @@ def evaluate(captures: list[dict[str, Any]], weights: Path | None) -> dict[str, 
         refined = refiner.refine_pair((c["rgb"][0], c["rgb"][1]), (preds[0], preds[1]))
         for k, z in enumerate(c["depth"]):
             for role, ms in c["masks"].items():
-                for b, (lo, hi) in enumerate(zip(RANGE_BINS_M[:-1], RANGE_BINS_M[1:], strict=True)):
+                for b, (lo, hi) in enumerate(zip(bins[:-1], bins[1:], strict=True)):
                     m = ms[k] & (z >= lo) & (z < hi)
                     if m.any():
                         logs.setdefault((role, b), []).append(np.log(refined[k][m] / z[m]))
@@ -83,7 +88,7 @@ def evaluate(captures: list[dict[str, Any]], weights: Path | None) -> dict[str, 
     for (role, b), parts in sorted(logs.items()):
         v = np.concatenate(parts)
         rep["roles"].setdefault(role, []).append({
-            "range_m": [RANGE_BINS_M[b], RANGE_BINS_M[b + 1]], "pixels": int(v.size),
+            "range_m": [bins[b], bins[b + 1]], "pixels": int(v.size),
             "median_ratio": round(float(np.exp(np.median(v))), 3),
             "within_1.25": round(float(np.mean(np.abs(v) < np.log(1.25))), 3),
             "far_1.5": round(float(np.mean(v > np.log(1.5))), 3)})
@@ -97,13 +102,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--worlds", type=int, default=10)
     ap.add_argument("--poses", type=int, default=5)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--sampler", default="line", choices=["line", "trunk"],
+                    help="poses: along the start->goal line, or close-ups of trunks (0.3-1.5 m)")
+    ap.add_argument("--near", action="store_true", help=f"range bins {list(NEAR_BINS_M)} m")
     args = ap.parse_args(argv)
     import torch
     torch.set_num_threads(args.threads)
-    caps = render_role_set(args.preset, args.worlds, args.poses)
+    caps = render_role_set(args.preset, args.worlds, args.poses, sampler=args.sampler)
     for w in args.weights or [None]:
-        rep = evaluate(caps, Path(w) if w else None)
-        rep["preset"] = args.preset
+        rep = evaluate(caps, Path(w) if w else None, NEAR_BINS_M if args.near else RANGE_BINS_M)
+        rep["preset"], rep["sampler"] = args.preset, args.sampler
         print(json.dumps(rep), flush=True)
     return 0
 

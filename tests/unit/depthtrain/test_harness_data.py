@@ -184,6 +184,49 @@ def test_close_split_keeps_off_the_validation_seeds_and_is_deterministic() -> No
     assert a.rgb.shape == (4, 120, 160, 3)
 
 
+def test_trunk_poses_look_at_a_trunk_from_within_1_5_m_across_the_view() -> None:
+    import math
+    from typing import Any
+
+    from depthtrain.harness_data import (
+        HARNESS_CLOSE_SEED0,
+        HARNESS_TRUNK_SEED0,
+        HARNESS_TRUNK_WORLDS,
+        _place,
+        trunk_poses,
+    )
+    from vehicle.rig import RigConfig
+    from vehicle.sim import SimConfig, Simulation
+
+    # its seeds follow the 240 close-up worlds and stay off the validation seeds
+    assert HARNESS_CLOSE_SEED0 + 240 <= HARNESS_TRUNK_SEED0 < HARNESS_VAL_SEED0
+    assert not set(HARNESS_TRUNK_WORLDS) & set(HARNESS_UNSEEN_WORLDS)
+    world: Any = harness_world("forest_25_dense", HARNESS_TRUNK_SEED0)
+    trees = [o for o in world.obstacles if o.role == "tree"]
+    cfg = SimConfig(rig=RigConfig(preset="sim", resolution="160x120"))
+    with Simulation(cfg, world, seed=HARNESS_TRUNK_SEED0) as sim:
+        poses = trunk_poses(sim, world, 12, np.random.default_rng(5))
+        assert len(poses) == 12
+        for p in poses:
+            _place(sim, p)
+            assert sim.min_clearance_m() >= 0.05
+    offs = []
+    for p in poses:
+        x, y = p.position_enu_m[0], p.position_enu_m[1]
+        # the trees whose bark is within 1.5 m; the one aimed at is among them, within 1 rad of the nose
+        near = [o for o in trees
+                if math.hypot(o.position_enu_m[0] - x, o.position_enu_m[1] - y) - 0.5 * o.size_m[0] <= 1.5 + 1e-6]
+        off = [abs((math.atan2(o.position_enu_m[1] - y, o.position_enu_m[0] - x) - p.yaw_rad + math.pi)
+                   % (2 * math.pi) - math.pi) for o in near]
+        assert off and min(off) <= 1.0 + 1e-6
+        offs.append(min(off))
+    # not all at the image centre: some land toward the view's edges (56 deg = 0.98 rad)
+    assert max(offs) > 0.6
+    a = render_harness_set(["forest_25_thin"], [HARNESS_TRUNK_SEED0], 2, "160x120", poses="trunk")
+    b = render_harness_set(["forest_25_thin"], [HARNESS_TRUNK_SEED0], 2, "160x120", poses="trunk")
+    assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.depth, b.depth)
+
+
 def test_role_mask_is_the_pixels_the_removed_obstacles_occupied() -> None:
     from depthtrain.role_eval import ROLE_CHECK_SEED0, role_mask
 
