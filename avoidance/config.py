@@ -218,6 +218,15 @@ class CorridorConfig(_Strict):
                     "(the nose turns at MPC_YAWRAUTO_MAX, 45 deg/s, behind a course that turns at "
                     "yaw_rate_max_dps); not while blocked; 0 = off")
     turn_stop_deg: float = Field(default=45.0, gt=0.0, le=180.0, description="see turn_slow_deg")
+    stop_brake_gain: float = Field(
+        default=0.0, ge=0.0, le=2.0,
+        description="the law stops (blocked, or a commanded speed below stop_brake_below_mps) while the vehicle "
+                    "still moves faster than stop_brake_min_mps: the velocity command adds the vehicle's own "
+                    "velocity times this, reversed, so PX4's velocity loop brakes (1 + gain) times as hard and "
+                    "unwinds the integrator that holds the cruise's drag compensation (a zero setpoint lets the "
+                    "vehicle drift 0.5-0.8 m into the trunk it stopped beside); 0 = off")
+    stop_brake_min_mps: float = Field(default=0.2, ge=0.0, description="see stop_brake_gain")
+    stop_brake_below_mps: float = Field(default=0.2, ge=0.0, description="see stop_brake_gain")
     brake_tau_s: float = Field(default=0.6, gt=0.0, description="velocity decay time constant when braking (1/MPC_XY_VEL_P_ACC)")
     reaction_s: float = Field(default=0.3, ge=0.0, description="frame period + latency + control lag before braking")
     stop_margin_m: float = Field(default=0.6, ge=0.0, description="free distance kept when braking")

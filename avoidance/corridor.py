@@ -384,6 +384,8 @@ class CorridorPlanner:
             motion, v = self._retreat(pts, yaw_rad, v)
         elif cfg.repel_range_m > 0:
             motion, v = self._repel(pts, yaw_rad, course if motion is None else motion, v)
+        if blocked or v < cfg.stop_brake_below_mps:
+            motion, v = self._stop_brake(course if motion is None else motion, motion, v, velocity_ne_mps)
         return CorridorCommand(course, v, self._p_coll(pts), chosen, free_course, blocked, int(pts.shape[0]),
                                motion)
 
@@ -572,6 +574,22 @@ class CorridorPlanner:
         if rng[k] < cfg.radius_m:
             return wrap_pi(yaw_rad + math.atan2(-pts[k, 1], -pts[k, 0])), cfg.retreat_mps
         return None, v
+
+    def _stop_brake(self, direction: float, motion: float | None, v: float,
+                    velocity_ne_mps: tuple[float, float] | None) -> tuple[float | None, float]:
+        """``stop_brake_gain``: the law stops (the caller's test) and the vehicle moves faster than
+        ``stop_brake_min_mps``: the velocity (direction NED, speed) of the stop, creep or retreat
+        (``v`` along ``direction``) minus the gain times the vehicle's velocity, at most V_max;
+        (``motion``, ``v``) unchanged otherwise."""
+        cfg = self.cfg
+        if cfg.stop_brake_gain <= 0 or velocity_ne_mps is None:
+            return motion, v
+        vn, ve = velocity_ne_mps
+        if math.hypot(vn, ve) < cfg.stop_brake_min_mps:
+            return motion, v
+        cn = v * math.cos(direction) - cfg.stop_brake_gain * vn
+        ce = v * math.sin(direction) - cfg.stop_brake_gain * ve
+        return math.atan2(ce, cn), min(math.hypot(cn, ce), self.avoid.v_max_mps)
 
     def _p_coll(self, pts: F64) -> float:
         """The danger straight ahead: clip((d_c − free(0)) / (d_c − stop_margin), 0, 1)."""

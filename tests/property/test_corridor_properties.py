@@ -211,6 +211,80 @@ def test_blocked_next_to_a_trunk_backs_off_from_it() -> None:
     assert math.cos(away - math.atan2(-0.33, 0.3)) < -0.9  # straight away from the trunk
 
 
+BBRAKE = CC.model_copy(update={"stop_brake_gain": 1.0})
+
+
+def _walled(near: bool) -> np.ndarray:
+    """A wall 0.7 m ahead across the view (blocked), and, with ``near``, a trunk face 0.45 m
+    ahead-left of the centre (the retreat's trigger)."""
+    ys = np.linspace(-4.0, 4.0, 200)
+    wall = np.stack([np.full_like(ys, 0.7), ys], axis=1)
+    return np.concatenate([wall, np.array([[0.3, -0.33], [0.31, -0.32]])]) if near else wall
+
+
+@FAST
+@given(st.floats(0.0, 3.0), st.floats(-math.pi, math.pi), st.booleans(), st.floats(-math.pi, math.pi))
+@example(speed=1.34, heading=-0.3, near=False, yaw=0.0)  # forest_dense 57721 field 34: blocked at 1.34 m/s
+def test_stop_brake_opposes_the_velocity_and_stays_within_v_max(speed: float, heading: float, near: bool,
+                                                                  yaw: float) -> None:
+    """``corridor.stop_brake_gain``: blocked and moving, the velocity command has a component
+    against the vehicle's velocity at least the gain times its speed less the retreat's, never
+    more than V_max; slower than ``stop_brake_min_mps`` it is the law without the option."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    body = _walled(near)
+    vel = (speed * math.cos(heading), speed * math.sin(heading))
+    cmd = CorridorPlanner(BBRAKE, AV, VIEW_HALF).step(body, (0.0, 0.0), yaw, (20.0 * c, 20.0 * s), 1_000_000_000, vel)
+    plain = CorridorPlanner(CC, AV, VIEW_HALF).step(body, (0.0, 0.0), yaw, (20.0 * c, 20.0 * s), 1_000_000_000, vel)
+    assert cmd.blocked and plain.blocked
+    assert cmd.speed_mps <= AV.v_max_mps + 1e-9
+    if speed < BBRAKE.stop_brake_min_mps:
+        assert cmd.speed_mps == pytest.approx(plain.speed_mps)
+        assert cmd.velocity_course_rad == pytest.approx(plain.velocity_course_rad)
+        return
+    m = cmd.velocity_course_rad
+    along = cmd.speed_mps * (math.cos(m) * math.cos(heading) + math.sin(m) * math.sin(heading))
+    if cmd.speed_mps < AV.v_max_mps - 1e-9:  # not capped: the exact sum
+        assert along <= -BBRAKE.stop_brake_gain * speed + plain.speed_mps + 1e-9
+    else:
+        assert along < 0.0
+
+
+def test_stop_brake_stops_sooner_than_a_zero_setpoint() -> None:
+    """Blocked at 1.3 m/s toward the wall, the command reverses the velocity (1.3 m/s back),
+    where the law without the option commands 0."""
+    cmd = CorridorPlanner(BBRAKE, AV, VIEW_HALF).step(_walled(False), (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000,
+                                                      (1.3, 0.0))
+    assert cmd.blocked
+    assert cmd.speed_mps == pytest.approx(1.3)
+    assert math.cos(cmd.velocity_course_rad) == pytest.approx(-1.0)
+    plain = CorridorPlanner(CC, AV, VIEW_HALF).step(_walled(False), (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000,
+                                                    (1.3, 0.0))
+    assert plain.speed_mps == 0.0
+
+
+@FAST
+@given(st.floats(0.5, 2.5), st.floats(-0.6, 0.6), st.floats(0.6, 1.4))
+@example(speed=1.34, heading=-0.3, d=0.9)  # i19t, forest_dense 57721 field 34: a trunk the velocity heads for
+def test_stop_brake_acts_where_the_law_stops_unblocked_and_never_where_it_flies(speed: float, heading: float,
+                                                                               d: float) -> None:
+    """Not blocked, a trunk ``d`` m along the vehicle's velocity and a free view elsewhere: where the
+    law without the option commands (almost) 0, the option reverses the velocity; where it
+    commands a speed to fly, the option changes nothing."""
+    pts = trunk_points((d + 0.2) * math.cos(heading), (d + 0.2) * math.sin(heading), 0.2)
+    vel = (speed * math.cos(heading), speed * math.sin(heading))
+    args = (pts, (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000, vel)
+    plain = CorridorPlanner(CC, AV, VIEW_HALF).step(*args)
+    cmd = CorridorPlanner(BBRAKE, AV, VIEW_HALF).step(*args)
+    assume(not plain.blocked)
+    if plain.speed_mps >= BBRAKE.stop_brake_below_mps:
+        assert cmd.speed_mps == pytest.approx(plain.speed_mps)
+        assert cmd.velocity_course_rad == pytest.approx(plain.velocity_course_rad)
+    else:
+        m = cmd.velocity_course_rad
+        along = cmd.speed_mps * (math.cos(m) * math.cos(heading) + math.sin(m) * math.sin(heading))
+        assert along <= -BBRAKE.stop_brake_gain * speed + plain.speed_mps + 1e-9
+
+
 def test_ground_pushed_below_zero_by_the_offset_is_still_the_ground() -> None:
     """With t < 0 the smallest mono depths, the ground under the vehicle, refine to <= 0
     first; those pixels must not become obstacles 0.1 m ahead (an open field read as blocked)."""
