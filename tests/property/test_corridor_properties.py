@@ -265,6 +265,7 @@ def test_stop_brake_stops_sooner_than_a_zero_setpoint() -> None:
 @FAST
 @given(st.floats(0.5, 2.5), st.floats(-0.6, 0.6), st.floats(0.6, 1.4))
 @example(speed=1.34, heading=-0.3, d=0.9)  # i19t, forest_dense 57721 field 34: a trunk the velocity heads for
+@example(speed=2.5, heading=0.0, d=1.0)  # found by hypothesis: the brake is capped at V_max (2 m/s)
 def test_stop_brake_acts_where_the_law_stops_unblocked_and_never_where_it_flies(speed: float, heading: float,
                                                                                d: float) -> None:
     """Not blocked, a trunk ``d`` m along the vehicle's velocity and a free view elsewhere: where the
@@ -282,7 +283,11 @@ def test_stop_brake_acts_where_the_law_stops_unblocked_and_never_where_it_flies(
     else:
         m = cmd.velocity_course_rad
         along = cmd.speed_mps * (math.cos(m) * math.cos(heading) + math.sin(m) * math.sin(heading))
-        assert along <= -BBRAKE.stop_brake_gain * speed + plain.speed_mps + 1e-9
+        assert cmd.speed_mps <= AV.v_max_mps + 1e-9
+        if cmd.speed_mps < AV.v_max_mps - 1e-9:  # not capped: the exact sum
+            assert along <= -BBRAKE.stop_brake_gain * speed + plain.speed_mps + 1e-9
+        else:
+            assert along < 0.0
 
 
 def test_ground_pushed_below_zero_by_the_offset_is_still_the_ground() -> None:
