@@ -350,10 +350,19 @@ class StackConfig(_Strict):
 def load_config(path: Path | str | None = None) -> StackConfig:
     """Read a stack config YAML (default: fixtures/avoidance/default.yaml).
 
-    Relative ``calibration`` paths are resolved against the YAML file's folder.
+    Relative ``calibration`` and ``mono.weights`` paths are resolved against the YAML file's
+    folder (so a config names its files the same way whatever the working directory), and a
+    ``mono.weights`` file that is not there is an error that names it.
     """
     p = Path(path) if path is not None else DEFAULT_CONFIG_PATH
     cfg = validate_model(StackConfig, read_yaml(p, ConfigError), str(p), ConfigError)
     if cfg.calibration is not None and not cfg.calibration.is_absolute():
         cfg = cfg.model_copy(update={"calibration": (p.parent / cfg.calibration).resolve()})
+    w = cfg.mono.weights
+    if w is not None:
+        if not w.is_absolute():
+            w = (p.parent / w).resolve()
+            cfg = cfg.model_copy(update={"mono": cfg.mono.model_copy(update={"weights": w})})
+        if not w.is_file():
+            raise ConfigError(f"{p}: mono.weights {w}: no such file (relative paths are read from the YAML's folder)")
     return cfg

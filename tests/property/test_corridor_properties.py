@@ -211,7 +211,10 @@ def test_blocked_next_to_a_trunk_backs_off_from_it() -> None:
     assert math.cos(away - math.atan2(-0.33, 0.3)) < -0.9  # straight away from the trunk
 
 
+# the shipped config brakes (stop_brake_gain 1.0 since the twenty-first session); the brake's
+# tests compare it with the same law without it
 BBRAKE = CC.model_copy(update={"stop_brake_gain": 1.0})
+NOBRAKE = CC.model_copy(update={"stop_brake_gain": 0.0})
 
 
 def _walled(near: bool) -> np.ndarray:
@@ -234,7 +237,7 @@ def test_stop_brake_opposes_the_velocity_and_stays_within_v_max(speed: float, he
     body = _walled(near)
     vel = (speed * math.cos(heading), speed * math.sin(heading))
     cmd = CorridorPlanner(BBRAKE, AV, VIEW_HALF).step(body, (0.0, 0.0), yaw, (20.0 * c, 20.0 * s), 1_000_000_000, vel)
-    plain = CorridorPlanner(CC, AV, VIEW_HALF).step(body, (0.0, 0.0), yaw, (20.0 * c, 20.0 * s), 1_000_000_000, vel)
+    plain = CorridorPlanner(NOBRAKE, AV, VIEW_HALF).step(body, (0.0, 0.0), yaw, (20.0 * c, 20.0 * s), 1_000_000_000, vel)
     assert cmd.blocked and plain.blocked
     assert cmd.speed_mps <= AV.v_max_mps + 1e-9
     if speed < BBRAKE.stop_brake_min_mps:
@@ -257,7 +260,7 @@ def test_stop_brake_stops_sooner_than_a_zero_setpoint() -> None:
     assert cmd.blocked
     assert cmd.speed_mps == pytest.approx(1.3)
     assert math.cos(cmd.velocity_course_rad) == pytest.approx(-1.0)
-    plain = CorridorPlanner(CC, AV, VIEW_HALF).step(_walled(False), (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000,
+    plain = CorridorPlanner(NOBRAKE, AV, VIEW_HALF).step(_walled(False), (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000,
                                                     (1.3, 0.0))
     assert plain.speed_mps == 0.0
 
@@ -274,7 +277,7 @@ def test_stop_brake_acts_where_the_law_stops_unblocked_and_never_where_it_flies(
     pts = trunk_points((d + 0.2) * math.cos(heading), (d + 0.2) * math.sin(heading), 0.2)
     vel = (speed * math.cos(heading), speed * math.sin(heading))
     args = (pts, (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000, vel)
-    plain = CorridorPlanner(CC, AV, VIEW_HALF).step(*args)
+    plain = CorridorPlanner(NOBRAKE, AV, VIEW_HALF).step(*args)
     cmd = CorridorPlanner(BBRAKE, AV, VIEW_HALF).step(*args)
     assume(not plain.blocked)
     if plain.speed_mps >= BBRAKE.stop_brake_below_mps:
@@ -305,7 +308,7 @@ def test_ground_pushed_below_zero_by_the_offset_is_still_the_ground() -> None:
     assert len(points_from_depth(depth, cr, 1.5, CC)) == 0
 
 
-BRAKE = CC.model_copy(update={"brake_from_actual": True})
+BRAKE = NOBRAKE.model_copy(update={"brake_from_actual": True})  # its "0" is the stop brake's trigger
 
 
 def _speed_at(cc: CorridorConfig, pts: np.ndarray, speed_mps: float) -> float:
@@ -325,7 +328,7 @@ def test_brake_from_actual_speed_never_commands_more_when_faster(d: float, later
     pts = trunk_points(d + radius, lateral, radius)
     slow, fast = _speed_at(BRAKE, pts, u), _speed_at(BRAKE, pts, u + du)
     assert fast <= slow + 1e-9
-    plain = _speed_at(CC, pts, u)
+    plain = _speed_at(NOBRAKE, pts, u)
     assert slow <= plain + 1e-9
     if u <= 0.3:  # too slow for the velocity check: both laws ignore the actual speed
         assert slow == pytest.approx(plain)
@@ -340,7 +343,7 @@ def test_brake_from_actual_speed_commands_zero_when_twice_too_fast() -> None:
     safe = p.safe_speed(free)
     assert 0.5 < safe < 2.0
     assert _speed_at(BRAKE, pts, 2.0 * safe + 0.1) == 0.0
-    assert _speed_at(CC, pts, 2.0 * safe + 0.1) > 0.5
+    assert _speed_at(NOBRAKE, pts, 2.0 * safe + 0.1) > 0.5
 
 
 def _free_distance_all_points(points_fr: np.ndarray, headings: np.ndarray, radius_m: float, block_k: int,
@@ -574,6 +577,7 @@ def _course_ahead_of_nose(pts: np.ndarray, c: CorridorConfig, ahead_deg: float, 
     st.floats(-50.0, 50.0), st.floats(-60.0, 60.0), st.floats(5.0, 40.0),
 )
 @example(trunks=[], ahead_deg=40.0, goal_deg=60.0, view_deg=20.0)  # a free field, the course 40 deg ahead
+@example(trunks=[(1.0, 1.0, 0.25), (1.0, -0.625, 0.25)], ahead_deg=0.0, goal_deg=0.0, view_deg=5.0)  # found by hypothesis: the squeeze
 def test_the_velocity_stays_within_motion_view_deg_of_the_nose(
     trunks: list[tuple[float, float, float]], ahead_deg: float, goal_deg: float, view_deg: float
 ) -> None:
@@ -591,7 +595,8 @@ def test_the_velocity_stays_within_motion_view_deg_of_the_nose(
     if abs(math.degrees(off.course_rad)) <= view_deg:
         assert on.velocity_course_rad == off.velocity_course_rad and on.speed_mps == off.speed_mps
     if on.speed_mps > 0:
-        free_move = float(free_distance(p, np.array([on.velocity_course_rad]), CC.radius_m, CC.block_k,
+        # at the narrowest corridor the law flies (min_radius_m: the squeeze when no normal one is free)
+        free_move = float(free_distance(p, np.array([on.velocity_course_rad]), CC.min_radius_m, CC.block_k,
                                         CC.lookahead_m)[0]) if len(p) else CC.lookahead_m
         assert on.speed_mps * (CC.reaction_s + CC.brake_tau_s) + CC.stop_margin_m <= free_move + 1e-9
 
@@ -655,8 +660,8 @@ def test_turn_slow_only_slows_and_stops_a_velocity_far_from_the_nose(
     turn_slow_deg of the nose, and 0 once either points turn_stop_deg or more from it."""
     pts = [trunk_points(f, r, rad) for f, r, rad in trunks]
     p = np.concatenate(pts) if pts else np.zeros((0, 2))
-    on = _turning(p, CC.model_copy(update=TURN), ahead_deg, goal_deg, vel_deg, speed)
-    off = _turning(p, CC, ahead_deg, goal_deg, vel_deg, speed)
+    on = _turning(p, NOBRAKE.model_copy(update=TURN), ahead_deg, goal_deg, vel_deg, speed)
+    off = _turning(p, NOBRAKE, ahead_deg, goal_deg, vel_deg, speed)
     assert (on.course_rad, on.chosen_rad, on.blocked) == (off.course_rad, off.chosen_rad, off.blocked)
     if on.blocked:
         assert (on.speed_mps, on.velocity_course_rad) == (off.speed_mps, off.velocity_course_rad)

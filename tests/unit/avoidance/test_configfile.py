@@ -105,3 +105,19 @@ def test_stack_and_harness_format_the_same_error_the_same_way(data: dict[str, ob
     theirs = vehicle_config.format_validation_error(e.value, "f.yaml", StackConfig, ("x",))
     assert ours == theirs
     assert all(ln.startswith("f.yaml: x.") for ln in ours.splitlines())
+
+
+def test_config_weights_resolve_against_the_yaml_folder_and_a_missing_file_is_named(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "nets").mkdir()
+    (tmp_path / "nets" / "w.pt").write_bytes(b"x")
+    (tmp_path / "cfg").mkdir()
+    cfg_file = tmp_path / "cfg" / "c.yaml"
+    cfg_file.write_text("mono: {weights: ../nets/w.pt}\n")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)  # not the YAML's folder: the path must not depend on the cwd
+    assert load_config(cfg_file).mono.weights == (tmp_path / "nets" / "w.pt").resolve()
+    cfg_file.write_text("mono: {weights: ../nets/gone.pt}\n")
+    with pytest.raises(ConfigError, match=r"c\.yaml: mono\.weights .*gone\.pt: no such file"):
+        load_config(cfg_file)
