@@ -286,6 +286,12 @@ class CorridorConfig(_Strict):
         "(false: only where they will be, so the vehicle may pass behind a walker)")
     memory_s: float = Field(default=1.5, ge=0.0, description="remembered points (blind sides only)")
     memory_near_m: float = Field(default=0.3, ge=0.0, description="remembered points nearer are kept even in view")
+    memory_keep_near_m: float = Field(
+        default=0.0, ge=0.0,
+        description="remembered points on the blind sides nearer than this (from where the vehicle is now) are kept "
+                    "up to memory_keep_near_s instead of memory_s: a wall end or trunk passed beside the vehicle "
+                    "is still known when a turn of more than memory_s brings the vehicle back to it; 0 = off")
+    memory_keep_near_s: float = Field(default=6.0, ge=0.0, description="see memory_keep_near_m")
     memory_edge_deg: float = Field(
         default=0.0, ge=0.0,
         description="remembered points within memory_edge_range_m in the outer band of this width at each side of "

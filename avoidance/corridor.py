@@ -280,6 +280,12 @@ class CorridorPlanner:
         n0, e0 = position_ne
         horizon = t_ns - int(self.cfg.memory_s * 1e9)
         keep_t = (self._mem_t > horizon) & (self._mem_t < t_ns)
+        if self.cfg.memory_keep_near_m > 0 and self._mem_t.size:
+            # older than memory_s but still beside the vehicle: kept (for the blind sides; in view
+            # the frame replaces it below as it replaces every remembered point)
+            near = np.hypot(self._mem_ne[:, 0] - n0, self._mem_ne[:, 1] - e0) < self.cfg.memory_keep_near_m
+            long_horizon = t_ns - int(self.cfg.memory_keep_near_s * 1e9)
+            keep_t |= near & (self._mem_t > long_horizon) & (self._mem_t < t_ns)
         old, old_t, old_st = self._mem_ne[keep_t], self._mem_t[keep_t], self._mem_stereo[keep_t]
         dn, de = old[:, 0] - n0, old[:, 1] - e0
         fwd, right = dn * c + de * s, -dn * s + de * c

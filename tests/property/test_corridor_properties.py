@@ -448,6 +448,35 @@ def test_a_near_stereo_point_outlives_a_frame_that_no_longer_sees_it(
     assert cmd.p_coll == fly_one(ahead).p_coll
 
 
+@FAST
+@given(st.floats(0.3, 2.4), st.floats(60.0, 120.0), st.sampled_from([-1.0, 1.0]), st.floats(1.6, 5.9))
+@example(range_m=1.2, bearing_deg=76.0, side=1.0, age_s=3.0)  # narrow_passage 69314 field 5: a wall end 3 s out of view
+def test_a_point_beside_the_vehicle_is_kept_past_memory_s_while_it_stays_near(
+    range_m: float, bearing_deg: float, side: float, age_s: float
+) -> None:
+    """``memory_keep_near_m``: a point seen once, then on the blind side ``range_m`` from the
+    vehicle for ``age_s`` (longer than memory_s, shorter than memory_keep_near_s) is still
+    remembered while nearer than memory_keep_near_m, and forgotten beyond it, after
+    memory_keep_near_s, or with the option off (then after memory_s, as before)."""
+    b = side * math.radians(bearing_deg)  # out of the view (half-width VIEW_HALF, < 60 deg)
+    p = np.array([[range_m * math.cos(b), range_m * math.sin(b)]] * 3)
+    none = np.zeros((0, 2))
+
+    def kept(cfg: CorridorConfig, age: float) -> int:
+        pl = CorridorPlanner(cfg, AV, VIEW_HALF)
+        pl.step(p, (0.0, 0.0), 0.0, (20.0, 0.0), 1_000_000_000)
+        t = 1_000_000_000
+        while t < 1_000_000_000 + int(age * 1e9):  # empty frames at 10 Hz, the vehicle still
+            t += 100_000_000
+            pl.step(none, (0.0, 0.0), 0.0, (20.0, 0.0), t)
+        return int((pl._mem_t == 1_000_000_000).sum())
+
+    on = CC.model_copy(update={"memory_keep_near_m": 1.5, "memory_keep_near_s": 6.0})
+    assert kept(on, age_s) == (3 if range_m < 1.5 else 0)
+    assert kept(CC.model_copy(update={"memory_keep_near_m": 0.0}), age_s) == 0
+    assert kept(on, 6.3) == 0
+
+
 def test_a_walker_ahead_caps_the_speed_and_one_behind_does_not() -> None:
     """``moving_slow_mps``: a moving point within ``moving_slow_range_m`` ahead caps the speed;
     one behind the vehicle, or the option off, leaves the open-field speed."""
