@@ -451,6 +451,8 @@ def test_a_near_stereo_point_outlives_a_frame_that_no_longer_sees_it(
 @FAST
 @given(st.floats(0.3, 2.4), st.floats(60.0, 120.0), st.sampled_from([-1.0, 1.0]), st.floats(1.6, 5.9))
 @example(range_m=1.2, bearing_deg=76.0, side=1.0, age_s=3.0)  # narrow_passage 69314 field 5: a wall end 3 s out of view
+@example(range_m=1.4999, bearing_deg=100.0, side=-1.0, age_s=2.0)  # found by hypothesis: 1.5 m itself is rounding's to
+@example(range_m=1.5001, bearing_deg=100.0, side=-1.0, age_s=2.0)  # decide, so the property holds either side of it
 def test_a_point_beside_the_vehicle_is_kept_past_memory_s_while_it_stays_near(
     range_m: float, bearing_deg: float, side: float, age_s: float
 ) -> None:
@@ -458,6 +460,7 @@ def test_a_point_beside_the_vehicle_is_kept_past_memory_s_while_it_stays_near(
     vehicle for ``age_s`` (longer than memory_s, shorter than memory_keep_near_s) is still
     remembered while nearer than memory_keep_near_m, and forgotten beyond it, after
     memory_keep_near_s, or with the option off (then after memory_s, as before)."""
+    assume(abs(range_m - 1.5) > 1e-6)  # at the bound itself hypot's rounding decides
     b = side * math.radians(bearing_deg)  # out of the view (half-width VIEW_HALF, < 60 deg)
     p = np.array([[range_m * math.cos(b), range_m * math.sin(b)]] * 3)
     none = np.zeros((0, 2))
