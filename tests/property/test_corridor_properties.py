@@ -60,12 +60,13 @@ def test_p_coll_never_decreases_when_an_obstacle_comes_nearer(range_m: float, k:
 @given(st.floats(0.8, 3.5), st.floats(0.05, 0.35), st.floats(-0.1, 0.1))
 @example(d=1.0, radius=0.05, lateral=0.0)  # a 10 cm pole 1 m ahead (p_coll 0.04 under the paper's law)
 @example(d=1.0, radius=0.15, lateral=0.0)  # a 30 cm trunk 1 m ahead (v_d 1.4 m/s under the paper's law)
+@example(d=3.5, radius=0.0625, lateral=0.09375)  # found by hypothesis: the -10 deg candidate reads 9.99999999999999 deg
 def test_an_obstacle_inside_d_c_straight_ahead_brakes_or_steers(d: float, radius: float, lateral: float) -> None:
     """A trunk whose surface is nearer than d_c straight ahead: the command either steers
     the course at least 10 deg away or flies at most half of V_max."""
     cmd = fly_one(trunk_points(d + radius, lateral, radius))
     steer_deg = abs(math.degrees(cmd.chosen_rad))
-    assert steer_deg >= 10.0 or cmd.speed_mps <= 0.5 * AV.v_max_mps
+    assert steer_deg >= 10.0 - 1e-9 or cmd.speed_mps <= 0.5 * AV.v_max_mps  # a 10 deg candidate is 10 deg
     # and what it flies is free of the trunk: the commanded course has room to stop
     if cmd.speed_mps > 0:
         assert cmd.free_m >= cmd.speed_mps * (CC.reaction_s + CC.brake_tau_s) + CC.stop_margin_m - 1e-9
@@ -215,6 +216,9 @@ def test_blocked_next_to_a_trunk_backs_off_from_it() -> None:
 # tests compare it with the same law without it
 BBRAKE = CC.model_copy(update={"stop_brake_gain": 1.0})
 NOBRAKE = CC.model_copy(update={"stop_brake_gain": 0.0})
+# The shipped config keeps near points at the view's edges (memory_edge_deg); tests of the other
+# memory options switch it off, so that what they see is their own option's doing.
+NOEDGE = CC.model_copy(update={"memory_edge_deg": 0.0})
 
 
 def _walled(near: bool) -> np.ndarray:
@@ -434,11 +438,11 @@ def test_a_near_stereo_point_outlives_a_frame_that_no_longer_sees_it(
         pl.step(pts0 * far_k, (0.0, 0.0), 0.0, (20.0, 0.0), 1_100_000_000)
         return pl._mem_ne[pl._mem_t == 1_000_000_000]
 
-    on = CC.model_copy(update={"memory_stereo_range_m": 1.5})
+    on = NOEDGE.model_copy(update={"memory_stereo_range_m": 1.5})
     kept = remembered_after(on, seen, True)
     assert len(kept) == 3 and np.allclose(kept, seen)
     assert len(remembered_after(on, seen, False)) == 0
-    assert len(remembered_after(CC.model_copy(update={"memory_stereo_range_m": 0.0}), seen, True)) == 0
+    assert len(remembered_after(NOEDGE.model_copy(update={"memory_stereo_range_m": 0.0}), seen, True)) == 0
     assert len(remembered_after(on, seen * (1.6 / range_m), True)) == 0
     # and a kept point blocks the corridor ahead that the far reading left open
     pl = CorridorPlanner(on, AV, VIEW_HALF)
@@ -500,6 +504,7 @@ def test_a_walker_ahead_caps_the_speed_and_one_behind_does_not() -> None:
 
 @FAST
 @given(st.floats(0.5, 1.1), st.floats(-40.0, 40.0), st.integers(3, 8))
+@example(range_m=1.0, bearing_deg=34.0, n_frames=3)  # found by hypothesis once memory_edge_deg shipped: the flicker's point lay in the edge band
 def test_a_near_surface_seen_again_and_again_does_not_vanish_when_the_frame_loses_it(
     range_m: float, bearing_deg: float, n_frames: int
 ) -> None:
@@ -509,7 +514,7 @@ def test_a_near_surface_seen_again_and_again_does_not_vanish_when_the_frame_lose
     option off."""
     b = math.radians(bearing_deg)
     beam = np.array([[range_m * math.cos(b), range_m * math.sin(b) + dy] for dy in (-0.05, 0.0, 0.05)])
-    on = CC.model_copy(update={"memory_sticky_m": 1.2, "memory_sticky_frames": 3})
+    on = NOEDGE.model_copy(update={"memory_sticky_m": 1.2, "memory_sticky_frames": 3})
     empty = np.zeros((0, 2))
 
     def after(cfg: CorridorConfig, frames: int) -> CorridorPlanner:
@@ -524,7 +529,7 @@ def test_a_near_surface_seen_again_and_again_does_not_vanish_when_the_frame_lose
     kept = after(on, n_frames)
     assert len(kept._mem_ne) >= 3 and np.min(np.hypot(kept._mem_ne[:, 0], kept._mem_ne[:, 1])) < range_m + 0.06
     assert len(after(on, 1)._mem_ne) == 0
-    assert len(after(CC.model_copy(update={"memory_sticky_m": 0.0}), n_frames)._mem_ne) == 0
+    assert len(after(NOEDGE.model_copy(update={"memory_sticky_m": 0.0}), n_frames)._mem_ne) == 0
     # the kept surface blocks as the seen one did
     t_next = 1_000_000_000 + (n_frames + 1) * 100_000_000
     cmd = kept.step(empty, (0.0, 0.0), 0.0, (20.0, 0.0), t_next)
