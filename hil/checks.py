@@ -22,6 +22,50 @@ def check_collision(record: Any) -> list[str]:
     return [f"collision with {c.other} at t={c.t_ns / 1e9:.2f} s, ENU ({x:.2f}, {y:.2f}, {z:.2f}) m ({len(record.collisions)} contacts)"]
 
 
+#: Sectors of the first contact's bearing off the nose: front within 45 deg, side to 135 deg.
+CONTACT_SECTORS = ("front", "side", "rear")
+
+
+def _wrap_deg(a: float) -> float:
+    return float((a + 180.0) % 360.0 - 180.0)
+
+
+def contact_geometry(record: Any) -> dict[str, Any] | None:
+    """How the first contact happened, from the truth at that instant (None: no contact).
+
+    ``bearing_nose_deg``: the contact point off the vehicle's nose, horizontally, positive to the
+    left (FLU); ``sector``: front (|bearing| <= 45 deg), side (<= 135 deg) or rear, or None when
+    the contact point is the vehicle's centre. ``speed_mps``: horizontal speed;
+    ``bearing_velocity_deg``: the contact point off the horizontal velocity (None below 0.1 m/s);
+    ``closing_mps``: the velocity's component toward the contact point (> 0: the vehicle flew
+    into it; <= 0: it was brushed sideways or something moved into it).
+    """
+    if not record.collisions or len(record.t_ns) == 0:
+        return None
+    c = record.collisions[0]
+    t = np.asarray(record.t_ns)
+    i = int(np.clip(np.searchsorted(t, c.t_ns, side="right") - 1, 0, len(t) - 1))
+    p = np.asarray(record.truth_position_enu[i], dtype=float)
+    v = np.asarray(record.truth_velocity_enu[i], dtype=float)[:2]
+    qx, qy, qz, qw = (float(x) for x in record.truth_quat_xyzw[i])
+    heading = np.degrees(np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
+    d = np.asarray(c.position_enu, dtype=float)[:2] - p[:2]
+    r = float(np.hypot(*d))
+    speed = float(np.hypot(*v))
+    out: dict[str, Any] = {"t_s": round(c.t_ns / 1e9, 3), "other": c.other, "speed_mps": round(speed, 3),
+                           "bearing_nose_deg": None, "bearing_velocity_deg": None, "closing_mps": None,
+                           "sector": None}
+    if r > 1e-6:
+        b = np.degrees(np.arctan2(d[1], d[0]))
+        nose = _wrap_deg(b - heading)
+        out["bearing_nose_deg"] = round(nose, 1)
+        out["sector"] = CONTACT_SECTORS[0 if abs(nose) <= 45.0 else 1 if abs(nose) <= 135.0 else 2]
+        out["closing_mps"] = round(float(v @ d) / r, 3)
+        if speed >= 0.1:
+            out["bearing_velocity_deg"] = round(_wrap_deg(b - np.degrees(np.arctan2(v[1], v[0]))), 1)
+    return out
+
+
 def time_to_goal_s(record: Any) -> float | None:
     """First sim time (s) at which the true position is within the goal radius (horizontally)."""
     goal = record.summary.get("goal_enu")

@@ -39,6 +39,7 @@ from hil.campaign.errors import CampaignError
 from hil.campaign.execute import FlightJob, FlyFn, execute, write_text_atomic
 from hil.campaign.fields import FieldDraw, FieldJitter, draw_field
 from hil.campaign.stats import Rate
+from hil.checks import CONTACT_SECTORS
 from hil.scenario import Scenario
 
 VARIANT_AVOIDANCE = "avoidance"
@@ -204,6 +205,17 @@ def severity(o: dict[str, Any]) -> tuple[int, int, int, float, int]:
             float("inf") if clear is None else float(clear), int(o["index"]))
 
 
+def contacts_of(outcomes: list[dict[str, Any]]) -> dict[str, Any]:
+    """How the collided flights were hit (``outcome["contact"]``, hil.checks.contact_geometry):
+    counts by sector of the contact off the nose, how many flew into the obstacle (closing speed
+    above 0.1 m/s), and each collision's geometry in field order."""
+    hits = sorted((o for o in outcomes if o.get("collision")), key=lambda o: int(o["index"]))
+    geo = [dict(o["contact"], index=int(o["index"])) for o in hits if o.get("contact")]
+    counts = {s: sum(1 for g in geo if g.get("sector") == s) for s in CONTACT_SECTORS}
+    return {"collisions": len(hits), "described": len(geo), **counts,
+            "flew_into": sum(1 for g in geo if (g.get("closing_mps") or 0.0) > 0.1), "flights": geo}
+
+
 def summarize_variant(outcomes: list[dict[str, Any]], confidence: float = 0.95, n_worst: int = N_WORST) -> dict[str, Any]:
     """Rates and distributions of one variant's outcomes (deterministic given the outcomes)."""
     flown = [o for o in outcomes if not o.get("error")]
@@ -219,6 +231,7 @@ def summarize_variant(outcomes: list[dict[str, Any]], confidence: float = 0.95, 
         "min_clearance_m": _dist([float(o["min_clearance_m"]) for o in flown if o.get("min_clearance_m") is not None]),
         "left_field": Rate.of(sum(1 for o in flown if o.get("left_field")), n, confidence).as_dict(),
         "path_ratio": _dist([float(o["path_ratio"]) for o in flown if o.get("path_ratio") is not None]),
+        "contacts": contacts_of(flown),
         "worst": [
             {"index": o["index"], "seed": o["seed"], "collision": o.get("collision"), "goal_reached": o.get("goal_reached"),
              "min_clearance_m": _r(o.get("min_clearance_m")), "error": o.get("error"), "failures": o.get("failures", []),

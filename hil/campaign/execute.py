@@ -81,7 +81,7 @@ def _finite_min(a: Any) -> float | None:
 
 def run_job(job: FlightJob, fly_fn: FlyFn | None = None, extra_checks: ChecksFn | None = None) -> dict[str, Any]:
     """Fly one job and return its outcome (plain JSON-able dict); never raises for a bad flight."""
-    from hil.checks import judge, left_field, path_ratio
+    from hil.checks import contact_geometry, judge, left_field, path_ratio
     from hil.runner import FlightOptions, fly
     from hil.scenario import scenario_from_dict, world_spec
 
@@ -119,6 +119,7 @@ def run_job(job: FlightJob, fly_fn: FlyFn | None = None, extra_checks: ChecksFn 
             trajectory_digest=summary.get("trajectory_digest"),
             left_field=None if record is None else left_field(record, tuple(world_spec(sc.world).size_m)),
             path_ratio=None if record is None else path_ratio(record),
+            contact=None if record is None else contact_geometry(record),
             error=summary.get("error"),
             failures=failures,
             checks=checks,
@@ -127,7 +128,7 @@ def run_job(job: FlightJob, fly_fn: FlyFn | None = None, extra_checks: ChecksFn 
     except Exception as exc:  # a harness bug in one flight must not lose the other N-1
         outcome.update(success=False, collision=False, goal_reached=False, time_to_goal_s=None,
                        min_clearance_m=None, sim_time_s=None, wall_time_s=None, real_time_factor=None,
-                       stack_exit_code=None, trajectory_digest=None, left_field=None, path_ratio=None,
+                       stack_exit_code=None, trajectory_digest=None, left_field=None, path_ratio=None, contact=None,
                        error=f"{type(exc).__name__}: {exc}", failures=[f"harness error: {exc}"], checks={},
                        has_record=False, traceback=traceback.format_exc())
     # written after the flight: the runner wants an empty (or earlier-report) folder;

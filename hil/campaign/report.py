@@ -77,6 +77,30 @@ def paired_markdown(table: dict[str, Any]) -> str:
     return "\n".join(rows) + "\n"
 
 
+def _deg(x: Any) -> str:
+    return "–" if x is None else f"{float(x):+.0f}°"
+
+
+def contacts_markdown(table: dict[str, Any], n_max: int = 20) -> str:
+    """Where and how each variant was hit (``contacts`` of the table); "" when nothing collided."""
+    variants = {k: v["contacts"] for k, v in table["variants"].items() if v.get("contacts", {}).get("collisions")}
+    if not variants:
+        return ""
+    rows = ["| variant | collisions | front (≤ 45° off the nose) | side (45-135°) | rear | flew into it (closing > 0.1 m/s) |",
+            "| --- | ---: | ---: | ---: | ---: | ---: |"]
+    for name, c in variants.items():
+        rows.append(f"| {name} | {c['collisions']} | {c['front']} | {c['side']} | {c['rear']} | {c['flew_into']} |")
+    rows += ["", "| variant | field | obstacle | t (s) | speed (m/s) | contact off the nose | off the velocity "
+             "| closing (m/s) |", "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: |"]
+    for name, c in variants.items():
+        for g in c["flights"][:n_max]:
+            rows.append(f"| {name} | {g['index']} | {g['other']} | {g['t_s']:.2f} | {g['speed_mps']:.2f} "
+                        f"| {_deg(g['bearing_nose_deg'])} | {_deg(g['bearing_velocity_deg'])} | {_fmt(g['closing_mps'])} |")
+        if len(c["flights"]) > n_max:
+            rows.append(f"| {name} | … {len(c['flights']) - n_max} more in campaign.json | | | | | | |")
+    return "\n".join(rows) + "\n"
+
+
 def plot_histograms(table_outcomes: dict[str, list[dict[str, Any]]], key: str, xlabel: str, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(7, 4))
     any_data = False
@@ -158,6 +182,13 @@ def write_campaign_outputs(
         md += ["## Field by field against avoidance", "",
                "The fields (by index) where only one of the two collided or reached the goal; the exact McNemar "
                "test is a two-sided binomial test of those fields at 1/2.", "", paired_markdown(table), ""]
+    contacts = contacts_markdown(table)
+    if contacts:
+        md += ["## How the collisions happened", "",
+               "The first contact of each collided flight, from the truth at that instant: the contact point's "
+               "bearing off the nose (positive left) and off the velocity, the speed, and the velocity's component "
+               "toward the contact point (above 0: the vehicle flew into it; at or below 0: it was brushed "
+               "sideways, or something moved into it).", "", contacts, ""]
     md += ["## Worst flights", ""]
     for name, v in table["variants"].items():
         md.append(f"### {name}")

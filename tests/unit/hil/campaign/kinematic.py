@@ -27,12 +27,21 @@ SPEED = 2.0
 VEHICLE_RADIUS_M = 0.25
 
 
-def _clearance(world: Any, p: np.ndarray, t_ns: int) -> float:
-    best = np.inf
+def _nearest(world: Any, p: np.ndarray, t_ns: int) -> tuple[float, np.ndarray]:
+    """Clearance to the nearest obstacle and the point of its footprint nearest to ``p``."""
+    best, point = np.inf, p.copy()
     for o in world.obstacles:
         c = o.position_at(t_ns)
-        best = min(best, float(np.hypot(*(p[:2] - c[:2]))) - o.footprint_radius_m)
-    return float(best)
+        d = float(np.hypot(*(p[:2] - c[:2])))
+        if d - o.footprint_radius_m < best:
+            best = d - o.footprint_radius_m
+            u = (p[:2] - c[:2]) / d if d > 0 else np.zeros(2)
+            point = np.array([*(c[:2] + u * o.footprint_radius_m), p[2]])
+    return float(best), point
+
+
+def _clearance(world: Any, p: np.ndarray, t_ns: int) -> float:
+    return _nearest(world, p, t_ns)[0]
 
 
 def kinematic_fly(sc: Scenario, opt: FlightOptions) -> FlightResult:
@@ -97,7 +106,7 @@ def kinematic_fly(sc: Scenario, opt: FlightOptions) -> FlightResult:
                       min_clearance_m=clear)
         if clear < VEHICLE_RADIUS_M:
             collided = True
-            rec.add_collision(t, pos, "tree")
+            rec.add_collision(t, _nearest(world, pos, t)[1], "tree")
             break
         if goal_t is None and np.linalg.norm(p2 - goal) <= sc.goal_radius_m:
             goal_t = t

@@ -74,6 +74,24 @@ def test_outputs_and_worst_flight_reports(campaign_pair: tuple[object, object]) 
     assert "| avoidance | 4 | 0 | 0.0 % [0.0, " in md and f"]({link})" in md
 
 
+def test_collisions_are_described_by_how_they_happened(campaign_pair: tuple[object, object]) -> None:
+    a = campaign_pair[0]
+    t = a.table  # type: ignore[attr-defined]
+    st, av = t["variants"]["no_avoidance"]["contacts"], t["variants"]["avoidance"]["contacts"]
+    assert av == {"collisions": 0, "described": 0, "front": 0, "side": 0, "rear": 0, "flew_into": 0, "flights": []}
+    assert st["collisions"] == t["variants"]["no_avoidance"]["collision"]["k"] == st["described"]
+    # the straight line flies east, nose east, at 2 m/s: what it hits is ahead or beside, never behind
+    assert st["rear"] == 0 and st["front"] + st["side"] == st["collisions"]
+    for g in st["flights"]:
+        assert g["other"] == "tree" and g["speed_mps"] == pytest.approx(2.0)
+        assert g["bearing_nose_deg"] == g["bearing_velocity_deg"]
+    hit = {o["index"] for o in a.outcomes if o["group"] == "no_avoidance" and o["collision"]}  # type: ignore[attr-defined]
+    assert [g["index"] for g in st["flights"]] == sorted(hit)
+    md = (a.out_dir / "campaign.md").read_text()  # type: ignore[attr-defined]
+    assert "## How the collisions happened" in md
+    assert f"| no_avoidance | {st['collisions']} | {st['front']} | {st['side']} | 0 | {st['flew_into']} |" in md
+
+
 def test_local_workers_give_the_same_table(campaign_pair: tuple[object, object], tmp_path: Path) -> None:
     base = load_scenario("forest_25x25")
     c = run_campaign(base, CampaignConfig(flights=4, seed=3, out_dir=tmp_path, workers=2, n_worst=1,
