@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
 import shlex
 import time
@@ -205,6 +206,38 @@ def severity(o: dict[str, Any]) -> tuple[int, int, int, float, int]:
             float("inf") if clear is None else float(clear), int(o["index"]))
 
 
+#: Packages whose numerics a flight depends on (the network, stereo, physics, the estimator).
+NUMERIC_PACKAGES = ("numpy", "scipy", "opencv-contrib-python-headless", "onnxruntime", "pybullet", "torch")
+
+
+def machine_info() -> dict[str, Any]:
+    """The machine that flew a campaign: CPU model, its vector extensions and the versions of the
+    numeric packages. A flight is the same flight on the same machine; on another CPU the
+    network's and OpenCV's kernels may round differently, so two tables say where they came from."""
+    import platform
+    from importlib.metadata import PackageNotFoundError, version
+
+    cpu, isa = platform.processor() or platform.machine(), []
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, val = line.partition(":")
+            if key.strip() == "model name":
+                cpu = val.strip()
+            elif key.strip() == "flags":
+                isa = sorted(f for f in val.split() if f.startswith(("avx", "fma", "sse4")))
+                break
+    except OSError:
+        pass
+    versions: dict[str, str | None] = {}
+    for pkg in NUMERIC_PACKAGES:
+        try:
+            versions[pkg] = version(pkg)
+        except PackageNotFoundError:
+            versions[pkg] = None
+    return {"cpu": cpu, "isa": isa, "cores": os.cpu_count(), "python": platform.python_version(),
+            "packages": versions}
+
+
 def contacts_of(outcomes: list[dict[str, Any]]) -> dict[str, Any]:
     """How the collided flights were hit (``outcome["contact"]``, hil.checks.contact_geometry):
     counts by sector of the contact off the nose, how many flew into the obstacle (closing speed
@@ -314,6 +347,7 @@ def run_campaign(
         "flights_per_minute": round(60.0 * len(outcomes) / wall, 3) if wall > 0 else None,
         "workers": cfg.workers, "scheduler": cfg.scheduler,
         "flight_wall_s_median": _r(float(np.median(walls))) if walls else None,
+        "machine": machine_info(),
     }
     from hil.campaign.report import write_campaign_outputs
 

@@ -77,6 +77,14 @@ def paired_markdown(table: dict[str, Any]) -> str:
     return "\n".join(rows) + "\n"
 
 
+def _machine(timing: dict[str, Any]) -> str:
+    m = timing.get("machine")
+    if not m:
+        return ""
+    wide = [f for f in m.get("isa", []) if f in ("avx2", "avx512f")]
+    return f" on {m['cpu']} ({m['cores']} cores{', ' + ', '.join(wide) if wide else ''})"
+
+
 def _deg(x: Any) -> str:
     return "–" if x is None else f"{float(x):+.0f}°"
 
@@ -176,7 +184,7 @@ def write_campaign_outputs(
           markdown_table(table), "",
           f"Fields digest `{table['fields_digest'][:16]}` (every variant flew the same fields). "
           f"Wall time {timing['wall_time_s']:.0f} s for {timing['flights']} flights "
-          f"({timing['flights_per_minute']} flights/min).", "",
+          f"({timing['flights_per_minute']} flights/min){_machine(timing)}.", "",
           "![time to goal](time_to_goal.png)", "", "![min clearance](min_clearance.png)", ""]
     if table.get("paired"):
         md += ["## Field by field against avoidance", "",

@@ -74,6 +74,16 @@ def test_outputs_and_worst_flight_reports(campaign_pair: tuple[object, object]) 
     assert "| avoidance | 4 | 0 | 0.0 % [0.0, " in md and f"]({link})" in md
 
 
+def test_the_summary_says_which_machine_flew_it(campaign_pair: tuple[object, object]) -> None:
+    a = campaign_pair[0]
+    m = a.timing["machine"]  # type: ignore[attr-defined]
+    assert m["cpu"] and m["cores"] >= 1 and m["python"].startswith("3.")
+    assert m["packages"]["numpy"] and m["packages"]["pybullet"] and "onnxruntime" in m["packages"]
+    assert "machine" not in a.table  # type: ignore[attr-defined]  # the table stays a function of the flights
+    md = (a.out_dir / "campaign.md").read_text()  # type: ignore[attr-defined]
+    assert f" on {m['cpu']} ({m['cores']} cores" in md
+
+
 def test_collisions_are_described_by_how_they_happened(campaign_pair: tuple[object, object]) -> None:
     a = campaign_pair[0]
     t = a.table  # type: ignore[attr-defined]
