@@ -284,6 +284,29 @@ class CorridorConfig(_Strict):
     track_static_copy: bool = Field(
         default=True, description="a moving track's points also block where they are now, as static points "
         "(false: only where they will be, so the vehicle may pass behind a walker)")
+    route_cell_m: float = Field(
+        default=0.0, ge=0.0,
+        description="> 0: every obstacle point is kept in an occupancy grid of cells this size (NED, the flight "
+                    "band), and the law steers for the shortest path to the goal on it instead of the goal's "
+                    "bearing (avoidance/routemap.py: a wall's gap seen from the side is flown through, not "
+                    "passed); 0 = off")
+    route_margin_m: float = Field(default=16.0, gt=0.0, description="the grid covers the start-goal box grown by this")
+    route_hits: float = Field(default=3.0, gt=0.0, description="a cell with this score is occupied")
+    route_hit_cap: float = Field(default=10.0, gt=0.0, description="a cell's score is capped here")
+    route_clear: float = Field(default=2.0, ge=0.0, description="score lost per frame that sees through the cell")
+    route_radius_m: float = Field(default=0.45, gt=0.0, description="occupied cells are grown by this (impassable)")
+    route_soft_m: float = Field(default=1.0, ge=0.0, description="and cost more up to this far beyond")
+    route_soft_cost: float = Field(default=3.0, ge=0.0, description="the extra cost per metre at the grown edge")
+    route_lookahead_m: float = Field(default=3.0, gt=0.0, description="the route bearing points this far along the path")
+    route_goal_first: bool = Field(
+        default=True,
+        description="with a route: the goal's own bearing is flown whenever it is in view and feasible; the route "
+                    "only picks the way round when it is not (false: the route is always followed)")
+    route_turn_deg: float = Field(
+        default=60.0, ge=0.0, le=180.0,
+        description="with a route: when its bearing is more than this off the nose, stop and turn to it (the "
+                    "cameras see the way before the law judges it); 0 = off")
+    route_range_m: float = Field(default=6.0, gt=0.0, description="farther points do not enter the grid")
     memory_s: float = Field(default=1.5, ge=0.0, description="remembered points (blind sides only)")
     memory_near_m: float = Field(default=0.3, ge=0.0, description="remembered points nearer are kept even in view")
     memory_keep_near_m: float = Field(

@@ -67,6 +67,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from avoidance.config import AvoidConfig, CorridorConfig
+from avoidance.routemap import RouteMap
 
 F64 = NDArray[np.float64]
 log = logging.getLogger("avoidance")
@@ -244,6 +245,8 @@ class CorridorPlanner:
     _mem_stereo: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, dtype=bool))  # measured by stereo
     _cell_hist: list[tuple[int, NDArray[np.int64]]] = field(default_factory=list)  # (t, occupied cells) per frame
     _moving: tuple[F64, F64] | None = None  # this frame's moving points and their velocities (body frame)
+    route: RouteMap | None = None  # the occupancy grid and route (route_cell_m > 0), made on the first step
+    route_bearing_prev: float | None = None  # the last route bearing (NED; None: the goal's bearing was used)
 
     def _free(self, pts: F64, headings: F64, radius: float) -> F64:
         """Free distance along ``headings``: the static points', and the moving points' met
@@ -364,17 +367,25 @@ class CorridorPlanner:
         self._moving = moving_fr
         dn, de = goal_ne_m[0] - position_ne_m[0], goal_ne_m[1] - position_ne_m[1]
         dist = math.hypot(dn, de)
-        psi_g = math.atan2(de, dn)
+        need = min(cfg.required_free_m, max(dist, 0.5))
+        psi_g = self._route(pts, points_fr, position_ne_m, yaw_rad, goal_ne_m, math.atan2(de, dn), need)
         if self.course_prev is None:
             self.course_prev = wrap_pi(yaw_rad)
         dt_s = self._advance_clock(t_ns)
         th_goal = wrap_pi(psi_g - yaw_rad)
         cand = self._headings(th_goal)
-        need = min(cfg.required_free_m, max(dist, 0.5))
         psi = wrap_pi_array(yaw_rad + cand)
         radius, free, tight = self._corridors(pts, cand, need)
         blocked = not (free >= need).any() and float(np.max(free)) < cfg.blocked_free_m
-        if blocked:
+        look = (not blocked and self.route_bearing_prev is not None and cfg.route_turn_deg > 0
+                and abs(th_goal) > math.radians(cfg.route_turn_deg))
+        if look:
+            # the route leaves far to a side (a gap the vehicle is beside): stop and turn the nose
+            # to it, so the cameras see the way before the law judges it
+            self.blocked_side = 0
+            chosen = wrap_pi(yaw_rad + math.copysign(min(abs(th_goal), math.radians(cfg.recover_turn_deg)), th_goal))
+            blocked = True
+        elif blocked:
             chosen = self._recover(cand, free, th_goal, yaw_rad)
         else:
             chosen = self._choose(cand, psi, psi_g, free, tight, need)
@@ -394,6 +405,32 @@ class CorridorPlanner:
             motion, v = self._stop_brake(course if motion is None else motion, motion, v, velocity_ne_mps)
         return CorridorCommand(course, v, self._p_coll(pts), chosen, free_course, blocked, int(pts.shape[0]),
                                motion)
+
+    def _route(self, pts: F64, points_fr: F64, position_ne_m: tuple[float, float], yaw_rad: float,
+               goal_ne_m: tuple[float, float], psi_goal: float, need: float) -> float:
+        """The bearing (NED) the law steers for: the goal's, or with ``route_cell_m`` > 0 the
+        shortest path's on the grid of every point seen so far (avoidance/routemap.py); with
+        ``route_goal_first`` only while the goal's own bearing is not feasible now (in view and
+        ``need`` free in ``pts``, this frame's and the remembered points)."""
+        cfg = self.cfg
+        if cfg.route_cell_m <= 0:
+            return psi_goal
+        if self.route is None:
+            self.route = RouteMap(cfg.route_cell_m, cfg.route_margin_m, cfg.route_hits, cfg.route_hit_cap,
+                                  cfg.route_clear, cfg.route_radius_m, cfg.route_soft_m, cfg.route_soft_cost,
+                                  cfg.route_lookahead_m, cfg.route_range_m)
+        self.route.update(points_fr, position_ne_m, yaw_rad, goal_ne_m, self.view_half_rad)
+        if cfg.route_goal_first:
+            th = wrap_pi(psi_goal - yaw_rad)
+            span = self.candidates()[-1]
+            if abs(th) <= span and float(self._free(pts, np.array([th]), cfg.radius_m)[0]) >= need:
+                self.route_bearing_prev = None
+                return psi_goal
+        b = self.route.bearing(position_ne_m)
+        self.route_bearing_prev = b
+        if b is not None and log.isEnabledFor(logging.DEBUG):
+            log.debug("corridor route bearing %.1f deg (goal %.1f deg)", math.degrees(b), math.degrees(psi_goal))
+        return psi_goal if b is None else b
 
     def _obstacles(self, points_fr: F64, position_ne_m: tuple[float, float], yaw_rad: float, t_ns: int,
                    stereo_mask: NDArray[np.bool_] | None = None) -> F64:
