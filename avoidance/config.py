@@ -288,15 +288,15 @@ class CorridorConfig(_Strict):
         default=0.0, ge=0.0,
         description="> 0: every obstacle point is kept in an occupancy grid of cells this size (NED, the flight "
                     "band), and the law steers for the shortest path to the goal on it instead of the goal's "
-                    "bearing (avoidance/routemap.py: a wall's gap seen from the side is flown through, not "
-                    "passed); 0 = off")
+                    "bearing (avoidance/routemap.py; see route_goal_first); 0 = off (off by default: it failed "
+                    "its held-out gates, docs/stack.md, twenty-fourth session)")
     route_margin_m: float = Field(default=16.0, gt=0.0, description="the grid covers the start-goal box grown by this")
     route_hits: float = Field(default=3.0, gt=0.0, description="a cell with this score is occupied")
     route_hit_cap: float = Field(default=10.0, gt=0.0, description="a cell's score is capped here")
     route_clear: float = Field(default=2.0, ge=0.0, description="score lost per frame that sees through the cell")
     route_radius_m: float = Field(default=0.45, gt=0.0, description="occupied cells are grown by this (impassable)")
     route_soft_m: float = Field(default=1.0, ge=0.0, description="and cost more up to this far beyond")
-    route_soft_cost: float = Field(default=3.0, ge=0.0, description="the extra cost per metre at the grown edge")
+    route_soft_cost: float = Field(default=3.0, ge=0.0, description="a cell at the grown edge costs 1 + this (a free cell 1), linearly less out to route_soft_m")
     route_lookahead_m: float = Field(default=3.0, gt=0.0, description="the route bearing points this far along the path")
     route_goal_first: bool = Field(
         default=True,
