@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from avoidance.config import load_config
@@ -96,6 +96,7 @@ def test_a_reading_seen_in_fewer_frames_than_route_hits_never_blocks(d: float, b
 
 @FAST
 @given(st.floats(2.0, 5.0), st.floats(-0.6, 0.6))
+@example(d=2.0, bearing=0.5)  # found by hypothesis: the point's own cell was cleared (its centre is off the point's bin)
 def test_an_occupied_cell_is_erased_once_the_view_sees_through_it(d: float, bearing: float) -> None:
     m = route_map()
     pt = np.array([[d * math.cos(bearing), d * math.sin(bearing)]])
