@@ -276,7 +276,13 @@ class StackApp:
             rgb = {c: im.data for c, im in f.good.items()}
             depth = {c: f.fs.depth[c].data for c in f.good if c in f.fs.depth}
             alt = -pose.position_ned_m[2] if pose is not None else None
-            self.pipeline.perceive(rgb, depth or None, f.t_ns, alt)
+            if self.cfg.corridor.evade_s > 0 and pose is not None and yaw is not None:
+                # walkers: the tracker and the law's memory start while hovering, so a walker
+                # crossing in front at the start is known when FLY begins (its setpoint unused)
+                self.pipeline.step(rgb, depth or None, f.t_ns, pose.position_ned_m, yaw, self.goal,
+                                   pose.velocity_ned_mps, self.client.tilt_at(f.ms))
+            else:
+                self.pipeline.perceive(rgb, depth or None, f.t_ns, alt)
         self.client.setpoint(f.ms, 0.0, 0.0, 0.0, yaw if yaw is not None else self._hold_yaw(f.ms))
         if f.t_ns - self._t_phase_ns >= mcfg.offboard_warmup_s * 1e9:
             res = self.client.set_offboard()

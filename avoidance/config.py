@@ -260,6 +260,19 @@ class CorridorConfig(_Strict):
         description="motion depth counts only where a second sweep, against another earlier frame, agrees within "
                     "this share (wrong matches land elsewhere from another baseline); 0 = one sweep")
     predict_s: float = Field(default=0.0, ge=0.0, description="moving obstacles are met where they will be, this far ahead (0: off)")
+    evade_s: float = Field(
+        default=0.0, ge=0.0,
+        description="> 0: the commanded velocity is checked against the tracked walkers this far ahead, with the "
+                    "vehicle's dynamics, and replaced by the nearest velocity that keeps them clear "
+                    "(avoidance/evade.py; runs the tracker, whatever predict_s); 0 = off")
+    evade_margin_m: float = Field(default=0.3, ge=0.0, description="clearance kept beyond both radii")
+    evade_margin_growth_mps: float = Field(default=0.15, ge=0.0, description="and this much more per second ahead (the walker's velocity error)")
+    evade_walker_radius_m: float = Field(default=0.35, gt=0.0, description="a walker's radius about its track's centre")
+    evade_min_fits: int = Field(default=2, ge=1, description="a moving track is a walker after this many fast velocity fits in a row")
+    evade_max_speed_mps: float = Field(default=2.2, gt=0.0, description="faster tracks are not walkers (range noise on a static face)")
+    evade_clear_gain: float = Field(default=0.0, ge=0.0, description="among velocities that keep the walkers clear: each metre of clearance beyond the margin (up to 1 m) is worth this much deviation from the command (m/s)")
+    evade_coast_s: float = Field(default=1.5, ge=0.0, description="a walker the tracker lost is kept this long, walking on")
+    evade_blind_free_m: float = Field(default=2.0, gt=0.0, description="free distance granted, at most, along bearings outside the view (remembered points still count)")
     moving_slow_mps: float = Field(
         default=0.0, ge=0.0,
         description="with predict_s > 0: at most this speed while a moving obstacle is within moving_slow_range_m "

@@ -67,6 +67,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from avoidance.config import AvoidConfig, CorridorConfig
+from avoidance.evade import EvadeParams, evade
 from avoidance.routemap import RouteMap
 
 F64 = NDArray[np.float64]
@@ -357,11 +358,14 @@ class CorridorPlanner:
         velocity_ne_mps: tuple[float, float] | None = None,
         moving_fr: tuple[F64, F64] | None = None,
         stereo_mask: NDArray[np.bool_] | None = None,
+        walkers_fr: tuple[F64, F64] | None = None,
     ) -> CorridorCommand:
         """One frame's command. ``points_fr`` are this frame's obstacle points (remembered for
         later frames); ``moving_fr`` are those of them that move, with their velocities
         (body frame, forward/right), met where they will be (avoidance/tracks.py);
-        ``stereo_mask`` marks the points stereo measured (None: none)."""
+        ``stereo_mask`` marks the points stereo measured (None: none); ``walkers_fr`` are the
+        tracked walkers' centres and velocities (body frame), kept clear of with
+        ``evade_s`` > 0 (avoidance/evade.py)."""
         cfg = self.cfg
         pts = self._obstacles(points_fr, position_ne_m, yaw_rad, t_ns, stereo_mask)
         self._moving = moving_fr
@@ -401,10 +405,50 @@ class CorridorPlanner:
             motion, v = self._retreat(pts, yaw_rad, v)
         elif cfg.repel_range_m > 0:
             motion, v = self._repel(pts, yaw_rad, course if motion is None else motion, v)
-        if blocked or v < cfg.stop_brake_below_mps:
+        ev = None
+        if cfg.evade_s > 0 and walkers_fr is not None and len(walkers_fr[0]):
+            ev = self._evade(pts, yaw_rad, course if motion is None else motion, v, velocity_ne_mps, walkers_fr)
+        if ev is not None:
+            motion, v = ev
+        elif blocked or v < cfg.stop_brake_below_mps:
             motion, v = self._stop_brake(course if motion is None else motion, motion, v, velocity_ne_mps)
         return CorridorCommand(course, v, self._p_coll(pts), chosen, free_course, blocked, int(pts.shape[0]),
                                motion)
+
+    def _evade(self, pts: F64, yaw_rad: float, motion: float, v: float, velocity_ne_mps: tuple[float, float] | None,
+               walkers_fr: tuple[F64, F64]) -> tuple[float, float] | None:
+        """``evade_s``: (direction NED, speed) of the velocity nearest the command (``motion``,
+        ``v``) that keeps the walkers clear (avoidance/evade.py), or None when the command does."""
+        cfg = self.cfg
+        th = wrap_pi(motion - yaw_rad)
+        u_cmd = np.array([v * math.cos(th), v * math.sin(th)])
+        v0 = np.zeros(2)
+        if velocity_ne_mps is not None:
+            c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+            vn, ve = velocity_ne_mps
+            v0 = np.array([vn * c + ve * s, -vn * s + ve * c])
+
+        def max_speed(bearings: F64) -> F64:
+            free = self._free(pts, bearings, cfg.min_radius_m)
+            free = np.where(np.abs(bearings) > self.view_half_rad, np.minimum(free, cfg.evade_blind_free_m), free)
+            return np.maximum(0.0, free - cfg.stop_margin_m) / (cfg.reaction_s + cfg.brake_tau_s)
+
+        params = EvadeParams(horizon_s=cfg.evade_s, reaction_s=cfg.reaction_s, tau_s=cfg.brake_tau_s,
+                             vehicle_radius_m=VEHICLE_RADIUS_M, walker_radius_m=cfg.evade_walker_radius_m,
+                             margin_m=cfg.evade_margin_m, margin_growth_mps=cfg.evade_margin_growth_mps,
+                             clear_gain=cfg.evade_clear_gain,
+                             v_max_mps=self.avoid.v_max_mps,
+                             speeds=tuple(self.avoid.v_max_mps * f for f in (0.25, 0.5, 0.75, 1.0)))
+        out = evade(u_cmd, v0, walkers_fr[0], walkers_fr[1], max_speed, params)
+        if out is None:
+            return None
+        u, clear = out
+        speed = float(math.hypot(u[0], u[1]))
+        direction = wrap_pi(yaw_rad + math.atan2(u[1], u[0])) if speed > 1e-9 else motion
+        if log.isEnabledFor(logging.DEBUG):
+            log.debug("corridor evade: command (%.2f, %.2f) -> (%.2f, %.2f) body m/s, clearance %.2f m, %d walkers",
+                      u_cmd[0], u_cmd[1], u[0], u[1], clear, len(walkers_fr[0]))
+        return direction, speed
 
     def _route(self, pts: F64, points_fr: F64, position_ne_m: tuple[float, float], yaw_rad: float,
                goal_ne_m: tuple[float, float], psi_goal: float, need: float) -> float:

@@ -36,6 +36,7 @@ from avoidance.command import (
 )
 from avoidance.config import StackConfig
 from avoidance.corridor import CameraRays, CorridorPlanner, level_rotation, points_from_depth
+from avoidance.evade import WalkerMemory
 from avoidance.mono import MonoDepthEstimator
 from avoidance.motion_stereo import (
     SweepParams,
@@ -151,6 +152,7 @@ class AvoidancePipeline:
         )
         self._stereo_prev_ne: F64 = np.zeros((0, 2))  # last frame's stereo points (NED), to confirm
         self.tracker = MotionTracker(cfg.corridor)
+        self.walker_memory = WalkerMemory(cfg.corridor.evade_coast_s)
         #: earlier frames for the motion depth: (t_ns, position NED, R_ned_flu, images)
         self._motion_hist: list[tuple[int, F64, F64, dict[int, U8]]] = []
 
@@ -372,11 +374,13 @@ class AvoidancePipeline:
                 velocity_ne_mps: tuple[float, float] | None) -> tuple[F64, F64] | None:
         """This frame's moving obstacle points and their velocities (body frame,
         forward/right; avoidance/tracks.py), or None with ``corridor.predict_s`` 0."""
-        if self.cfg.corridor.predict_s <= 0:
+        if self.cfg.corridor.predict_s <= 0 and self.cfg.corridor.evade_s <= 0:
             return None
         c, s = math.cos(yaw), math.sin(yaw)
         ne = np.stack([n + pts_fr[:, 0] * c - pts_fr[:, 1] * s, e + pts_fr[:, 0] * s + pts_fr[:, 1] * c], axis=1)
         self.tracker.update(ne, (n, e), t_ns, velocity_ne_mps)
+        if self.cfg.corridor.predict_s <= 0:
+            return None  # the tracker serves the walkers (evade_s) only
         p_ne, v_ne = self.tracker.moving_points()
         if log.isEnabledFor(logging.DEBUG):
             for cen, v_track in self.tracker.moving_tracks():
@@ -387,6 +391,32 @@ class AvoidancePipeline:
         body = np.stack([dn * c + de * s, -dn * s + de * c], axis=1)
         vel = np.stack([v_ne[:, 0] * c + v_ne[:, 1] * s, -v_ne[:, 0] * s + v_ne[:, 1] * c], axis=1)
         return body, vel
+
+    def _walkers(self, n: float, e: float, yaw: float, t_ns: int) -> tuple[F64, F64] | None:
+        """``corridor.evade_s``: the tracked walkers (and those lost for less than
+        ``evade_coast_s``), centres and velocities in the body frame; None when off."""
+        if self.cfg.corridor.evade_s <= 0:
+            return None
+        cc = self.cfg.corridor
+        tracks = [(tr.t_ns[-1], np.asarray(tr.c_ne[-1]), tr.velocity) for tr in self.tracker.tracks
+                  if tr.moving and tr.fast_fits >= cc.evade_min_fits
+                  and float(np.hypot(*tr.velocity)) <= cc.evade_max_speed_mps]
+        if log.isEnabledFor(logging.DEBUG):
+            for tr in self.tracker.tracks:
+                if tr.moving:
+                    log.debug("corridor track t=%.2f at ne=(%.2f,%.2f) v=(%.2f,%.2f) fits=%d", t_ns * 1e-9, *tr.c_ne[-1],
+                              *tr.velocity, tr.fast_fits)
+        c_ne, v_ne = self.walker_memory.update(tracks, t_ns)
+        if log.isEnabledFor(logging.DEBUG):
+            for cen, vel in zip(c_ne, v_ne, strict=True):
+                log.debug("corridor walker t=%.2f at ne=(%.2f,%.2f) v=(%.2f,%.2f)", t_ns * 1e-9, *cen, *vel)
+        if not len(c_ne):
+            return None
+        c, s = math.cos(yaw), math.sin(yaw)
+        dn, de = c_ne[:, 0] - n, c_ne[:, 1] - e
+        body = np.stack([dn * c + de * s, -dn * s + de * c], axis=1)
+        vel_b = np.stack([v_ne[:, 0] * c + v_ne[:, 1] * s, -v_ne[:, 0] * s + v_ne[:, 1] * c], axis=1)
+        return body, vel_b
 
     def _corridor_step(
         self,
@@ -440,7 +470,8 @@ class AvoidancePipeline:
         if moving is not None and not self.cfg.corridor.track_static_copy:
             still = ~self.tracker.moving_mask
             pts, is_stereo = pts[still], is_stereo[still]  # met where they will be only (and not remembered)
-        cmd = self.corridor.step(pts, (n, e), yaw_rad, goal_ne_m, t_ns, velocity_ne_mps, moving, is_stereo)
+        walkers = self._walkers(n, e, yaw_rad, t_ns)
+        cmd = self.corridor.step(pts, (n, e), yaw_rad, goal_ne_m, t_ns, velocity_ne_mps, moving, is_stereo, walkers)
         if log.isEnabledFor(logging.DEBUG) and pts.size:
             order = np.argsort(np.hypot(pts[:, 0], pts[:, 1]))[:4]
             log.debug("corridor nearest points (fwd, right) m: %s", np.round(pts[order], 2).tolist())
