@@ -373,7 +373,8 @@ class AvoidancePipeline:
     def _moving(self, pts_fr: F64, n: float, e: float, yaw: float, t_ns: int,
                 velocity_ne_mps: tuple[float, float] | None) -> tuple[F64, F64] | None:
         """This frame's moving obstacle points and their velocities (body frame,
-        forward/right; avoidance/tracks.py), or None with ``corridor.predict_s`` 0."""
+        forward/right; avoidance/tracks.py), or None with ``corridor.predict_s`` 0 (the
+        tracker still runs, for the walkers, with ``corridor.evade_s`` > 0)."""
         if self.cfg.corridor.predict_s <= 0 and self.cfg.corridor.evade_s <= 0:
             return None
         c, s = math.cos(yaw), math.sin(yaw)
