@@ -284,6 +284,16 @@ class CorridorConfig(_Strict):
                     "direction, pushes it away at up to repel_mps (the seen face of a trunk passed beside is "
                     "farther than its side, and the vehicle drifts off its commanded course at low speed); 0 = off")
     repel_mps: float = Field(default=0.3, ge=0.0, description="the push at the vehicle's own radius (0.35 m); linear to 0 at repel_range_m")
+    track_filter: Literal["slope", "gather"] = Field(
+        default="slope",
+        description="slope: segments continue tracks, velocity = the centroids' slope over track_window_s; "
+                    "gather: each track gathers the points near its Kalman prediction (avoidance/tracks.py)")
+    track_gather_m: float = Field(default=0.5, gt=0.0, description="gather: a track's points lie this near its prediction")
+    track_min_points: int = Field(default=5, ge=1, description="gather: points a track (or a new one) needs in a frame")
+    track_accel_psd: float = Field(default=0.1, gt=0.0, description="gather: the filter's acceleration noise (m²/s³)")
+    track_range_sigma_m: float = Field(default=0.15, gt=0.0, description="gather: range noise of a centroid")
+    track_range_sigma_rel: float = Field(default=0.05, ge=0.0, description="gather: and this share of the range more")
+    track_bearing_sigma_deg: float = Field(default=1.5, gt=0.0, description="gather: bearing noise of a centroid")
     track_bin_deg: float = Field(default=2.0, gt=0.0, le=30.0, description="bearing bins of the obstacle segments")
     track_range_m: float = Field(default=8.0, gt=0.0, description="farther points are not tracked")
     track_max_extent_m: float = Field(default=1.2, gt=0.0, description="wider segments are not tracked")

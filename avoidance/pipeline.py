@@ -48,7 +48,7 @@ from avoidance.motion_stereo import (
 from avoidance.refine import ScaleOffsetFilter, UpdateResult, reliable_points, stereo_pixels
 from avoidance.stereo import StereoDepth
 from avoidance.superpixels import Superpixels
-from avoidance.tracks import MotionTracker
+from avoidance.tracks import GatherTracker, MotionTracker
 
 log = logging.getLogger("avoidance")
 
@@ -151,7 +151,8 @@ class AvoidancePipeline:
             CorridorPlanner(cfg.corridor, cfg.avoid, geo0.view_half_rad) if cfg.avoid.law == "corridor" else None
         )
         self._stereo_prev_ne: F64 = np.zeros((0, 2))  # last frame's stereo points (NED), to confirm
-        self.tracker = MotionTracker(cfg.corridor)
+        self.tracker: MotionTracker | GatherTracker = (
+            GatherTracker(cfg.corridor) if cfg.corridor.track_filter == "gather" else MotionTracker(cfg.corridor))
         self.walker_memory = WalkerMemory(cfg.corridor.evade_coast_s)
         #: earlier frames for the motion depth: (t_ns, position NED, R_ned_flu, images)
         self._motion_hist: list[tuple[int, F64, F64, dict[int, U8]]] = []
@@ -399,14 +400,12 @@ class AvoidancePipeline:
         if self.cfg.corridor.evade_s <= 0:
             return None
         cc = self.cfg.corridor
-        tracks = [(tr.t_ns[-1], np.asarray(tr.c_ne[-1]), tr.velocity) for tr in self.tracker.tracks
-                  if tr.moving and tr.fast_fits >= cc.evade_min_fits
-                  and float(np.hypot(*tr.velocity)) <= cc.evade_max_speed_mps]
+        states = self.tracker.moving_states()
+        tracks = [(t0, c0, v0) for t0, c0, v0, fits in states
+                  if fits >= cc.evade_min_fits and float(np.hypot(*v0)) <= cc.evade_max_speed_mps]
         if log.isEnabledFor(logging.DEBUG):
-            for tr in self.tracker.tracks:
-                if tr.moving:
-                    log.debug("corridor track t=%.2f at ne=(%.2f,%.2f) v=(%.2f,%.2f) fits=%d", t_ns * 1e-9, *tr.c_ne[-1],
-                              *tr.velocity, tr.fast_fits)
+            for _t0, c0, v0, fits in states:
+                log.debug("corridor track t=%.2f at ne=(%.2f,%.2f) v=(%.2f,%.2f) fits=%d", t_ns * 1e-9, *c0, *v0, fits)
         c_ne, v_ne = self.walker_memory.update(tracks, t_ns)
         if log.isEnabledFor(logging.DEBUG):
             for cen, vel in zip(c_ne, v_ne, strict=True):

@@ -23,6 +23,15 @@ points where they will be when the vehicle gets there, up to ``predict_s`` ahead
 Limits: motion along the vehicle's own velocity is not observable this way (a person
 walking head-on is planned as static), and a segment merged with a trunk behind it is not
 tracked.
+
+:class:`GatherTracker` (``track_filter: gather``) replaces steps 2 and 3. The network's range
+of a person jumps by about 0.2 m from frame to frame (median; 0.4 m at the 80th percentile),
+so the person's face splits into two segments in a quarter of the frames, merges with a
+neighbour in others, and a segment-to-track association swaps tracks about every other frame.
+Instead, each track gathers this frame's face points within ``track_gather_m`` of where its
+Kalman filter (constant velocity, filterpy) predicts it, most-seen tracks first, whatever the
+segments say; their centroid updates the filter, whose measurement noise is long along the line
+of sight (range) and narrow across it (bearing). Segments of points no track took start tracks.
 """
 
 from __future__ import annotations
@@ -31,6 +40,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from filterpy.kalman import KalmanFilter
 from numpy.typing import NDArray
 
 from avoidance.config import CorridorConfig
@@ -89,6 +99,16 @@ def segments(points_ne: F64, position_ne: tuple[float, float], cfg: CorridorConf
     member = occ[bi] & (r <= rmin[bi] + 0.4) & (r <= cfg.track_range_m)
     lab[member] = seg[bi[member]]
     return lab, k + 1
+
+
+def slowest_speed(v: F64, velocity_ne: tuple[float, float] | None, scale_error: float) -> float:
+    """The slowest speed that explains the apparent velocity ``v`` of an object when the range
+    may be read (1 + ε) times the truth, |ε| ≤ ``scale_error``: a static object then seems to
+    move at −ε times the vehicle's velocity, so the object's own is (v + ε·v_vehicle)/(1 + ε)."""
+    veh = np.zeros(2) if velocity_ne is None else np.asarray(velocity_ne, dtype=np.float64)
+    eps = np.linspace(-scale_error, scale_error, 13)
+    cand = (np.asarray(v, dtype=np.float64)[None, :] + eps[:, None] * veh[None, :]) / (1.0 + eps[:, None])
+    return float(np.min(np.hypot(cand[:, 0], cand[:, 1])))
 
 
 def _moving_mask(lab: NDArray[np.int32], ids: NDArray[np.int64], matched: list[tuple[int, _Track]]) -> NDArray[np.bool_]:
@@ -212,10 +232,7 @@ class MotionTracker:
         se_r = math.sqrt(float(res_r @ res_r) / max(1, len(tc) - 2) / stt)
         v = slope + (math.copysign(max(0.0, abs(v_r) - 3.0 * se_r), v_r) - v_r) * u
         v = np.asarray(v, dtype=np.float64)
-        veh = np.zeros(2) if velocity_ne is None else np.asarray(velocity_ne, dtype=np.float64)
-        eps = np.linspace(-self.cfg.track_scale_error, self.cfg.track_scale_error, 13)
-        cand = (v[None, :] + eps[:, None] * veh[None, :]) / (1.0 + eps[:, None])
-        return v, float(np.min(np.hypot(cand[:, 0], cand[:, 1])))
+        return v, slowest_speed(v, velocity_ne, self.cfg.track_scale_error)
 
     def moving_points(self) -> tuple[F64, F64]:
         """The moving tracks' segment points where they are now, and each point's velocity
@@ -236,3 +253,144 @@ class MotionTracker:
     def moving_tracks(self) -> list[tuple[tuple[float, float], tuple[float, float]]]:
         """(last centroid NED, velocity NED) of the moving tracks."""
         return [(tr.c_ne[-1], (float(tr.velocity[0]), float(tr.velocity[1]))) for tr in self.tracks if tr.moving]
+
+    def moving_states(self) -> list[tuple[int, F64, F64, int]]:
+        """(time last seen ns, centre NED then, velocity NED, fast fits in a row) of the moving tracks."""
+        return [(tr.t_ns[-1], np.asarray(tr.c_ne[-1], dtype=np.float64), tr.velocity, tr.fast_fits)
+                for tr in self.tracks if tr.moving]
+
+
+_H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
+_INITIAL_VELOCITY_SIGMA_MPS = 1.5  # a new track's velocity: unknown, about a walker's
+
+
+@dataclass
+class _KTrack:
+    kf: KalmanFilter  # state (n, e, v_n, v_e), NED
+    t_ns: int  # last update
+    hits: int = 1
+    fast_fits: int = 0
+    moving: bool = False
+    points_ne: F64 = field(default_factory=lambda: np.zeros((0, 2)))  # its points when last seen
+
+    @property
+    def centre(self) -> F64:
+        return np.asarray(self.kf.x[:2], dtype=np.float64)
+
+    @property
+    def velocity(self) -> F64:
+        return np.asarray(self.kf.x[2:4], dtype=np.float64)
+
+
+class GatherTracker:
+    """``track_filter: gather``: tracks that gather their own points (module docstring). The
+    same outputs as :class:`MotionTracker`."""
+
+    def __init__(self, cfg: CorridorConfig) -> None:
+        self.cfg = cfg
+        self.tracks: list[_KTrack] = []
+        self._t_ns: int | None = None
+        #: this frame's points (of the last update) that belong to a moving track
+        self.moving_mask: NDArray[np.bool_] = np.zeros(0, dtype=bool)
+
+    def _noise(self, z: F64, position_ne: F64) -> F64:
+        """Measurement covariance of a centroid at ``z``: range noise along the line of sight,
+        bearing noise across it."""
+        cfg = self.cfg
+        los = z - position_ne
+        r = max(0.3, float(np.hypot(*los)))
+        u = los / r
+        rot = np.array([[u[0], -u[1]], [u[1], u[0]]])
+        sr = cfg.track_range_sigma_m + cfg.track_range_sigma_rel * r
+        sc = r * math.radians(cfg.track_bearing_sigma_deg) + 0.03
+        return np.asarray(rot @ np.diag([sr * sr, sc * sc]) @ rot.T, dtype=np.float64)
+
+    def _predict(self, t_ns: int) -> None:
+        dt = 0.0 if self._t_ns is None else (t_ns - self._t_ns) * 1e-9
+        self._t_ns = t_ns
+        if dt <= 0:
+            return
+        f_mat = np.array([[1.0, 0.0, dt, 0.0], [0.0, 1.0, 0.0, dt], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+        q = np.kron(np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]]) * self.cfg.track_accel_psd, np.eye(2))
+        for tr in self.tracks:
+            tr.kf.predict(F=f_mat, Q=q)
+
+    def update(self, points_ne: F64, position_ne: tuple[float, float], t_ns: int,
+               velocity_ne: tuple[float, float] | None = None) -> None:
+        """Predict every track to ``t_ns``, let each gather its points (most hits first), start
+        tracks from the segments left, drop tracks unseen for ``track_window_s``."""
+        cfg = self.cfg
+        pos = np.asarray(position_ne, dtype=np.float64)
+        lab, n = segments(points_ne, position_ne, cfg)
+        face = lab >= 0
+        self._predict(t_ns)
+        taken = np.zeros(len(points_ne), dtype=bool)
+        self.moving_mask = np.zeros(len(points_ne), dtype=bool)
+        seen: set[int] = set()
+        for ti in sorted(range(len(self.tracks)), key=lambda i: -self.tracks[i].hits):
+            tr = self.tracks[ti]
+            if not len(points_ne):
+                break
+            c = tr.centre
+            m = face & ~taken & (np.hypot(points_ne[:, 0] - c[0], points_ne[:, 1] - c[1]) < cfg.track_gather_m)
+            if int(m.sum()) < cfg.track_min_points:
+                continue
+            z = points_ne[m].mean(axis=0)
+            tr.kf.update(z, R=self._noise(z, pos))
+            taken |= m
+            seen.add(ti)
+            tr.t_ns, tr.hits, tr.points_ne = t_ns, tr.hits + 1, points_ne[m]
+            fast = tr.hits >= cfg.track_min_hits and (
+                slowest_speed(tr.velocity, velocity_ne, cfg.track_scale_error) >= cfg.track_min_speed_mps)
+            tr.fast_fits = tr.fast_fits + 1 if fast else 0
+            tr.moving = tr.fast_fits >= cfg.track_persist
+            if tr.moving:
+                self.moving_mask |= m
+        window_ns = int(cfg.track_window_s * 1e9)
+        alive = [tr for ti, tr in enumerate(self.tracks) if ti in seen or t_ns - tr.t_ns < window_ns]
+        kept: list[_KTrack] = []
+        for tr in sorted(alive, key=lambda k: -k.hits):  # two tracks on one object: the younger goes
+            if all(float(np.hypot(*(tr.centre - o.centre))) >= cfg.track_gather_m for o in kept):
+                kept.append(tr)
+        for s in range(n):
+            m = (lab == s) & ~taken
+            if int(m.sum()) < cfg.track_min_points:
+                continue
+            sp = points_ne[m]
+            if float(np.max(sp.max(axis=0) - sp.min(axis=0))) > cfg.track_max_extent_m:
+                continue
+            z = sp.mean(axis=0)
+            kf = KalmanFilter(dim_x=4, dim_z=2)
+            kf.x = np.array([z[0], z[1], 0.0, 0.0])
+            kf.H = _H
+            kf.P = np.zeros((4, 4))
+            kf.P[:2, :2] = self._noise(z, pos)
+            kf.P[2:, 2:] = np.eye(2) * _INITIAL_VELOCITY_SIGMA_MPS**2
+            kept.append(_KTrack(kf, t_ns, points_ne=sp))
+        self.tracks = kept
+
+    def moving_points(self) -> tuple[F64, F64]:
+        """As :meth:`MotionTracker.moving_points`: the moving tracks' points where they are now."""
+        pts: list[F64] = []
+        vel: list[F64] = []
+        now = self._t_ns if self._t_ns is not None else 0
+        for tr in self.tracks:
+            if not tr.moving or not len(tr.points_ne):
+                continue
+            late = (now - tr.t_ns) * 1e-9
+            pts.append(tr.points_ne + late * tr.velocity[None, :])
+            vel.append(np.broadcast_to(tr.velocity, tr.points_ne.shape))
+        if not pts:
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        return np.concatenate(pts), np.concatenate(vel)
+
+    def moving_tracks(self) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+        """(centre NED, velocity NED) of the moving tracks."""
+        return [((float(tr.centre[0]), float(tr.centre[1])), (float(tr.velocity[0]), float(tr.velocity[1])))
+                for tr in self.tracks if tr.moving]
+
+    def moving_states(self) -> list[tuple[int, F64, F64, int]]:
+        """(time seen ns, centre NED, velocity NED, fast fits in a row) of the moving tracks seen
+        this frame (one the frame missed is the walker memory's to coast: avoidance/evade.py)."""
+        now = self._t_ns if self._t_ns is not None else 0
+        return [(now, tr.centre, tr.velocity, tr.fast_fits) for tr in self.tracks if tr.moving and tr.t_ns == now]

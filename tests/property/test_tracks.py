@@ -1,6 +1,8 @@
 """Moving-obstacle tracking of the corridor law (avoidance/tracks.py): static obstacles stay
 static whatever the vehicle does and however wrong the range scale is; an obstacle that
-walks across the path is found, with its velocity, and predicted ahead of itself."""
+walks across the path is found, with its velocity, and predicted ahead of itself. Both
+trackers (``track_filter: slope`` and ``gather``) are held to the same properties; the
+gathering one also keeps one track on a person whose face the range noise splits."""
 
 from __future__ import annotations
 
@@ -13,9 +15,10 @@ from hypothesis import strategies as st
 
 from avoidance.config import CorridorConfig
 from avoidance.corridor import free_distance, free_distance_moving
-from avoidance.tracks import MotionTracker, segments
+from avoidance.tracks import GatherTracker, MotionTracker, segments
 
 CFG = CorridorConfig(predict_s=1.5)
+TRACKERS = pytest.mark.parametrize("make", [MotionTracker, GatherTracker], ids=["slope", "gather"])
 DT_NS = 100_000_000  # 10 Hz
 
 
@@ -45,6 +48,7 @@ def _separated_trunks(seed: int, n: int = 4, spacing_m: float = 1.5) -> list[np.
     return objs
 
 
+@TRACKERS
 @settings(max_examples=40, deadline=None)
 @given(
     speed=st.floats(0.0, 2.0),
@@ -52,12 +56,12 @@ def _separated_trunks(seed: int, n: int = 4, spacing_m: float = 1.5) -> list[np.
     scale=st.floats(0.7, 1.3),
     seed=st.integers(0, 2**31 - 1),
 )
-def test_static_obstacles_never_count_as_moving(speed, heading, scale, seed):
+def test_static_obstacles_never_count_as_moving(make, speed, heading, scale, seed):
     """A range read ``scale`` times the truth makes a static trunk drift by (scale − 1) times
     the vehicle's velocity: that is not motion."""
     objs = _separated_trunks(seed)
     vel = speed * np.array([math.cos(heading), math.sin(heading)])
-    tr = MotionTracker(CFG)
+    tr = make(CFG)
     for k in range(25):
         eye = vel * k * 0.1
         if min(float(np.hypot(*(c - eye))) for c in objs) < 1.0:
@@ -100,6 +104,55 @@ def test_a_person_crossing_the_path_is_found_and_predicted(walk, side, vehicle_s
     person = np.array([6.0, side * (3.0 - walk * k * 0.1)])
     assert np.all(np.hypot(*(pts - person).T) < 0.35 + abs(1.0 - scale) * 7.0)
     assert np.allclose(vel, v)
+
+
+def _crossing_scene(k: int, walk: float, side: float, vehicle_speed: float, scale: float,
+                    split: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Frame ``k`` (10 Hz) of a person 6 m ahead walking across the path toward it, and a
+    static trunk on the other side: (points, eye, person). With ``split`` the far half of the
+    person's face reads 0.4 m farther on every other frame, as the network's range does: the
+    face falls into two segments."""
+    t = k * 0.1
+    eye = np.array([vehicle_speed * t, 0.0])
+    person = np.array([6.0, side * (3.0 - walk * t)])
+    trunk = np.array([4.0, -side * 2.0])
+    face = eye + scale * (_face(person, 0.25, eye) - eye)
+    if split and k % 2:
+        half = np.arange(len(face)) >= len(face) // 2
+        u = (face[half] - eye) / np.hypot(*(face[half] - eye).T)[:, None]
+        face[half] += 0.4 * u
+    return np.concatenate([face, _seen([trunk], eye, scale)]), eye, person
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    walk=st.floats(0.9, 1.6),
+    side=st.sampled_from([-1.0, 1.0]),
+    vehicle_speed=st.floats(0.0, 1.5),
+    scale=st.floats(0.9, 1.1),
+    split=st.booleans(),
+)
+def test_the_gathering_tracker_follows_one_person_with_its_velocity(walk, side, vehicle_speed, scale, split):
+    """``track_filter: gather``: the crossing person is moving within 1.2 s, only the person's
+    points are marked, one track stays on it (split face or not), and after 1.6 s its velocity
+    is within 0.35 m/s. The filter starts from rest and weighs a centroid as noisy as the
+    network's, so it is slower to call a walker than the slope (by about 0.3 s) and surer."""
+    tr = GatherTracker(CFG)
+    first = None
+    for k in range(17):
+        pts, eye, person = _crossing_scene(k, walk, side, vehicle_speed, scale, split)
+        tr.update(pts, (float(eye[0]), float(eye[1])), k * DT_NS, (vehicle_speed, 0.0))
+        if tr.moving_tracks() and first is None:
+            first = k
+            n_face = 41
+            assert tr.moving_mask[n_face:].sum() == 0 and tr.moving_mask[:n_face].sum() >= n_face // 2
+    assert first is not None and first <= 12
+    near = [c for c, _v in tr.moving_tracks() if float(np.hypot(*(np.asarray(c) - person))) < 1.0]
+    assert len(tr.moving_tracks()) == 1 and len(near) == 1
+    (_c, v), = tr.moving_tracks()
+    assert abs(v[0]) < 0.3 and abs(v[1] + side * walk) < 0.35
+    states = tr.moving_states()
+    assert len(states) == 1 and states[0][0] == 16 * DT_NS and states[0][3] >= 1
 
 
 def test_segments_split_objects_by_bearing_and_range():
@@ -156,3 +209,21 @@ def test_merging_trunks_found_by_hypothesis_stay_static():
         tr.update(_seen(objs, eye, 0.71875), (float(eye[0]), float(eye[1])), k * DT_NS, (float(vel[0]), float(vel[1])))
         moving = moving or bool(tr.moving_tracks())
     assert not moving
+
+
+def test_merging_trunks_stay_static_for_the_gathering_tracker():
+    """The case above (found by hypothesis for the slope tracker) with ``track_filter: gather``:
+    each trunk's track gathers its own points whatever the segments merge, so none moves."""
+    rng = np.random.default_rng(4353)
+    objs = [np.array([rng.uniform(2.0, 7.0), rng.uniform(-4.0, 4.0)]) for _ in range(4)]
+    vel = 1.0 * np.array([math.cos(0.75), math.sin(0.75)])
+    tr = GatherTracker(CFG)
+    frames = 0
+    for k in range(25):
+        eye = vel * k * 0.1
+        if min(float(np.hypot(*(c - eye))) for c in objs) < 1.0:
+            break
+        tr.update(_seen(objs, eye, 0.71875), (float(eye[0]), float(eye[1])), k * DT_NS, (float(vel[0]), float(vel[1])))
+        assert not tr.moving_tracks()
+        frames += 1
+    assert frames >= 10 and len(tr.tracks) >= 1  # tracked (not silent), and none moving
