@@ -111,6 +111,16 @@ def slowest_speed(v: F64, velocity_ne: tuple[float, float] | None, scale_error: 
     return float(np.min(np.hypot(cand[:, 0], cand[:, 1])))
 
 
+def _points_now(tracks: list[tuple[F64, int, F64]], now_ns: int) -> tuple[F64, F64]:
+    """Each track's points (as last seen at its time, ns) moved along its velocity to
+    ``now_ns``, and each point's velocity (NED)."""
+    pts = [p + (now_ns - t0) * 1e-9 * v[None, :] for p, t0, v in tracks if len(p)]
+    vel = [np.broadcast_to(v, p.shape) for p, _t0, v in tracks if len(p)]
+    if not pts:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    return np.concatenate(pts), np.concatenate(vel)
+
+
 def _moving_mask(lab: NDArray[np.int32], ids: NDArray[np.int64], matched: list[tuple[int, _Track]]) -> NDArray[np.bool_]:
     """This frame's points whose segment continued a moving track (segment ``ci`` is label
     ``ids[ci]``)."""
@@ -238,17 +248,7 @@ class MotionTracker:
         """The moving tracks' segment points where they are now, and each point's velocity
         (NED). A moving track missed this frame (for less than ``track_window_s``) gives its
         points as last seen, moved along its velocity since."""
-        pts: list[F64] = []
-        vel: list[F64] = []
-        for tr in self.tracks:
-            if not tr.moving or not len(tr.points_ne):
-                continue
-            late = (self._t_ns - tr.t_ns[-1]) * 1e-9
-            pts.append(tr.points_ne + late * tr.velocity[None, :])
-            vel.append(np.broadcast_to(tr.velocity, tr.points_ne.shape))
-        if not pts:
-            return np.zeros((0, 2)), np.zeros((0, 2))
-        return np.concatenate(pts), np.concatenate(vel)
+        return _points_now([(tr.points_ne, tr.t_ns[-1], tr.velocity) for tr in self.tracks if tr.moving], self._t_ns)
 
     def moving_tracks(self) -> list[tuple[tuple[float, float], tuple[float, float]]]:
         """(last centroid NED, velocity NED) of the moving tracks."""
@@ -371,18 +371,8 @@ class GatherTracker:
 
     def moving_points(self) -> tuple[F64, F64]:
         """As :meth:`MotionTracker.moving_points`: the moving tracks' points where they are now."""
-        pts: list[F64] = []
-        vel: list[F64] = []
         now = self._t_ns if self._t_ns is not None else 0
-        for tr in self.tracks:
-            if not tr.moving or not len(tr.points_ne):
-                continue
-            late = (now - tr.t_ns) * 1e-9
-            pts.append(tr.points_ne + late * tr.velocity[None, :])
-            vel.append(np.broadcast_to(tr.velocity, tr.points_ne.shape))
-        if not pts:
-            return np.zeros((0, 2)), np.zeros((0, 2))
-        return np.concatenate(pts), np.concatenate(vel)
+        return _points_now([(tr.points_ne, tr.t_ns, tr.velocity) for tr in self.tracks if tr.moving], now)
 
     def moving_tracks(self) -> list[tuple[tuple[float, float], tuple[float, float]]]:
         """(centre NED, velocity NED) of the moving tracks."""
