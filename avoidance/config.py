@@ -270,6 +270,10 @@ class CorridorConfig(_Strict):
     evade_walker_radius_m: float = Field(default=0.35, gt=0.0, description="a walker's radius about its track's centre")
     evade_min_fits: int = Field(default=2, ge=1, description="a moving track is a walker after this many fast velocity fits in a row")
     evade_max_speed_mps: float = Field(default=2.2, gt=0.0, description="faster tracks are not walkers (range noise on a static face)")
+    evade_min_cross_mps: float = Field(
+        default=0.0, ge=0.0,
+        description="a walker must move at least this fast across the line of sight from the vehicle: the network's "
+                    "range noise moves a static face along it (m/s; 0 = off)")
     evade_clear_gain: float = Field(default=0.0, ge=0.0, description="among velocities that keep the walkers clear: each metre of clearance beyond the margin (up to 1 m) is worth this much deviation from the command (m/s)")
     evade_coast_s: float = Field(default=1.5, ge=0.0, description="a walker the tracker lost is kept this long, walking on")
     evade_blind_free_m: float = Field(default=2.0, gt=0.0, description="free distance granted, at most, along bearings outside the view (remembered points still count)")

@@ -48,7 +48,7 @@ from avoidance.motion_stereo import (
 from avoidance.refine import ScaleOffsetFilter, UpdateResult, reliable_points, stereo_pixels
 from avoidance.stereo import StereoDepth
 from avoidance.superpixels import Superpixels
-from avoidance.tracks import GatherTracker, MotionTracker
+from avoidance.tracks import GatherTracker, MotionTracker, walker_states
 
 log = logging.getLogger("avoidance")
 
@@ -401,8 +401,7 @@ class AvoidancePipeline:
             return None
         cc = self.cfg.corridor
         states = self.tracker.moving_states()
-        tracks = [(t0, c0, v0) for t0, c0, v0, fits in states
-                  if fits >= cc.evade_min_fits and float(np.hypot(*v0)) <= cc.evade_max_speed_mps]
+        tracks = walker_states(states, (n, e), cc)
         if log.isEnabledFor(logging.DEBUG):
             for _t0, c0, v0, fits in states:
                 log.debug("corridor track t=%.2f at ne=(%.2f,%.2f) v=(%.2f,%.2f) fits=%d", t_ns * 1e-9, *c0, *v0, fits)

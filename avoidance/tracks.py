@@ -111,6 +111,30 @@ def slowest_speed(v: F64, velocity_ne: tuple[float, float] | None, scale_error: 
     return float(np.min(np.hypot(cand[:, 0], cand[:, 1])))
 
 
+def cross_speed(centre_ne: F64, velocity_ne: F64, position_ne: tuple[float, float]) -> float:
+    """The speed (m/s) of an object at ``centre_ne`` moving at ``velocity_ne`` across the line of
+    sight from ``position_ne``. The network's range noise moves a static face along the line of
+    sight; a walker crossing the vehicle's path moves mostly across it. An object at the vehicle's
+    own position has no line of sight: its whole speed counts."""
+    los = np.asarray(centre_ne, dtype=np.float64) - np.asarray(position_ne, dtype=np.float64)
+    v = np.asarray(velocity_ne, dtype=np.float64)
+    r = float(np.hypot(los[0], los[1]))
+    if r < 1e-6:
+        return float(np.hypot(v[0], v[1]))
+    return abs(float(v[1] * los[0] - v[0] * los[1])) / r
+
+
+def walker_states(states: list[tuple[int, F64, F64, int]], position_ne: tuple[float, float],
+                  cfg: CorridorConfig) -> list[tuple[int, F64, F64]]:
+    """The moving tracks (``moving_states()``) that the evader keeps clear of, as (time seen ns,
+    centre NED, velocity NED): those fast for ``evade_min_fits`` fits in a row, no faster than
+    ``evade_max_speed_mps`` and moving at least ``evade_min_cross_mps`` across the line of sight
+    from the vehicle at ``position_ne``."""
+    return [(t0, c0, v0) for t0, c0, v0, fits in states
+            if fits >= cfg.evade_min_fits and float(np.hypot(v0[0], v0[1])) <= cfg.evade_max_speed_mps
+            and cross_speed(c0, v0, position_ne) >= cfg.evade_min_cross_mps]
+
+
 def _points_now(tracks: list[tuple[F64, int, F64]], now_ns: int) -> tuple[F64, F64]:
     """Each track's points (as last seen at its time, ns) moved along its velocity to
     ``now_ns``, and each point's velocity (NED)."""

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 from avoidance.config import CorridorConfig
 from avoidance.corridor import free_distance, free_distance_moving
-from avoidance.tracks import GatherTracker, MotionTracker, segments
+from avoidance.tracks import GatherTracker, MotionTracker, cross_speed, segments, walker_states
 
 CFG = CorridorConfig(predict_s=1.5)
 TRACKERS = pytest.mark.parametrize("make", [MotionTracker, GatherTracker], ids=["slope", "gather"])
@@ -227,3 +227,51 @@ def test_merging_trunks_stay_static_for_the_gathering_tracker():
         assert not tr.moving_tracks()
         frames += 1
     assert frames >= 10 and len(tr.tracks) >= 1  # tracked (not silent), and none moving
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    centre=st.tuples(st.floats(-20.0, 20.0), st.floats(-20.0, 20.0)),
+    eye=st.tuples(st.floats(-20.0, 20.0), st.floats(-20.0, 20.0)),
+    velocity=st.tuples(st.floats(-3.0, 3.0), st.floats(-3.0, 3.0)),
+    turn=st.floats(-math.pi, math.pi),
+)
+def test_cross_speed_is_the_speed_across_the_line_of_sight(centre, eye, velocity, turn):
+    """Never more than the speed; the same for the scene turned about the vehicle; none for a
+    velocity along the line of sight, all of it for one across it."""
+    c, p, v = np.array(centre), np.array(eye), np.array(velocity)
+    los = c - p
+    if float(np.hypot(*los)) < 0.1:
+        return
+    s = cross_speed(c, v, (float(p[0]), float(p[1])))
+    speed = float(np.hypot(*v))
+    assert 0.0 <= s <= speed + 1e-9
+    rot = np.array([[math.cos(turn), -math.sin(turn)], [math.sin(turn), math.cos(turn)]])
+    assert cross_speed(p + rot @ los, rot @ v, (float(p[0]), float(p[1]))) == pytest.approx(s, abs=1e-9)
+    u = los / np.hypot(*los)
+    assert cross_speed(c, speed * u, (float(p[0]), float(p[1]))) == pytest.approx(0.0, abs=1e-9)
+    assert cross_speed(c, speed * np.array([-u[1], u[0]]), (float(p[0]), float(p[1]))) == pytest.approx(speed, abs=1e-9)
+
+
+def test_a_face_whose_range_drifts_is_no_walker_and_a_crossing_person_is():
+    """``evade_min_cross_mps``: a trunk 5 m ahead whose range the network reads 0.8 m/s longer
+    each second (the vehicle hovering) is a moving track, yet no walker; the person crossing
+    the path (the scene above) is one."""
+    cfg = CorridorConfig(predict_s=1.5, evade_min_cross_mps=0.4)
+    eye, trunk = np.zeros(2), np.array([5.0, 1.0])
+    tr = GatherTracker(cfg)
+    moved = 0
+    for k in range(30):
+        tr.update(_seen([trunk], eye, 1.0 + 0.16 * k * 0.1), (0.0, 0.0), k * DT_NS, (0.0, 0.0))
+        states = tr.moving_states()
+        moved += bool(states)
+        assert walker_states(states, (0.0, 0.0), cfg) == []
+    assert moved >= 10  # the tracker calls it moving: the filter, not the tracker, keeps it out
+    tr = GatherTracker(cfg)
+    for k in range(17):
+        pts, eye, _person = _crossing_scene(k, 1.2, 1.0, 1.0, 1.0)
+        tr.update(pts, (float(eye[0]), float(eye[1])), k * DT_NS, (1.0, 0.0))
+    walkers = walker_states(tr.moving_states(), (float(eye[0]), float(eye[1])), cfg)
+    assert len(walkers) == 1
+    assert len(walker_states(tr.moving_states(), (float(eye[0]), float(eye[1])),
+                             cfg.model_copy(update={"evade_min_cross_mps": 2.0}))) == 0
