@@ -275,6 +275,13 @@ class CorridorConfig(_Strict):
         description="a walker must move at least this fast across the line of sight from the vehicle: the network's "
                     "range noise moves a static face along it (m/s; 0 = off)")
     evade_clear_gain: float = Field(default=0.0, ge=0.0, description="among velocities that keep the walkers clear: each metre of clearance beyond the margin (up to 1 m) is worth this much deviation from the command (m/s)")
+    evade_speed_error: float = Field(
+        default=0.0, ge=0.0, lt=1.0,
+        description="a walker may be this share faster or slower than its track says: the clearance holds for "
+                    "each (avoidance/evade.py velocity_hypotheses); 0 = the track's speed only")
+    evade_heading_error_deg: float = Field(
+        default=0.0, ge=0.0, le=90.0,
+        description="and it may walk this far to either side of its track's direction; 0 = that direction only")
     evade_coast_s: float = Field(default=1.5, ge=0.0, description="a walker the tracker lost is kept this long, walking on")
     evade_blind_free_m: float = Field(default=2.0, gt=0.0, description="free distance granted, at most, along bearings outside the view (remembered points still count)")
     moving_slow_mps: float = Field(

@@ -437,6 +437,7 @@ class CorridorPlanner:
                              vehicle_radius_m=VEHICLE_RADIUS_M, walker_radius_m=cfg.evade_walker_radius_m,
                              margin_m=cfg.evade_margin_m, margin_growth_mps=cfg.evade_margin_growth_mps,
                              clear_gain=cfg.evade_clear_gain,
+                             speed_error=cfg.evade_speed_error, heading_error_deg=cfg.evade_heading_error_deg,
                              v_max_mps=self.avoid.v_max_mps,
                              speeds=tuple(self.avoid.v_max_mps * f for f in (0.25, 0.5, 0.75, 1.0)))
         out = evade(u_cmd, v0, walkers_fr[0], walkers_fr[1], max_speed, params)

@@ -51,6 +51,8 @@ class EvadeParams:
     clear_gain: float = 0.0  # per metre of clearance beyond the margin (up to clear_cap_m), in m/s of deviation
     clear_cap_m: float = 1.0
     speeds: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0)
+    speed_error: float = 0.0  # a walker may be this share faster or slower than its track says
+    heading_error_deg: float = 0.0  # and walk this much to either side of its track's direction
 
 
 def displacement(v0: F64, u: F64, t: F64, reaction_s: float, tau_s: float) -> F64:
@@ -65,9 +67,34 @@ def displacement(v0: F64, u: F64, t: F64, reaction_s: float, tau_s: float) -> F6
     return np.asarray(v0b * tr + ub * ta + (v0b - ub) * decay, dtype=np.float64)
 
 
+def velocity_hypotheses(walkers_p: F64, walkers_v: F64, speed_error: float,
+                        heading_error_deg: float) -> tuple[F64, F64]:
+    """Each walker once per velocity it may have: its track's velocity scaled by 1 − e, 1 and
+    1 + e (``speed_error``) and turned by −a, 0 and +a (``heading_error_deg``), the
+    distinct ones only (none of either error: the walkers as given). The tracker's speed is
+    within ±20 % of the truth for 80 % of walker frames, its direction within 32°
+    (docs/stack.md, twenty-eighth session), an error that grows along the walker's path."""
+    scales = (1.0,) if speed_error <= 0 else (1.0 - speed_error, 1.0, 1.0 + speed_error)
+    turns = (0.0,) if heading_error_deg <= 0 else (-math.radians(heading_error_deg), 0.0, math.radians(heading_error_deg))
+    if len(scales) * len(turns) == 1 or len(walkers_p) == 0:
+        return walkers_p, walkers_v
+    ps, vs = [], []
+    for k in scales:
+        for a in turns:
+            c, s = math.cos(a), math.sin(a)
+            rot = np.array([[c, -s], [s, c]])
+            ps.append(walkers_p)
+            vs.append(k * (walkers_v @ rot.T))
+    return np.concatenate(ps), np.asarray(np.concatenate(vs), dtype=np.float64)
+
+
 def clearances(cands: F64, v0: F64, walkers_p: F64, walkers_v: F64, p: EvadeParams) -> F64:
-    """Per candidate velocity (M, 2): the least clearance over the horizon to any walker,
-    less the margin that grows with time (m; < 0: too near)."""
+    """Per candidate velocity (M, 2): the least clearance over the horizon to any walker, under
+    any of its velocity hypotheses (:func:`velocity_hypotheses`), less the margin that grows
+    with time (m; < 0: too near)."""
+    walkers_p, walkers_v = velocity_hypotheses(np.asarray(walkers_p, dtype=np.float64),
+                                               np.asarray(walkers_v, dtype=np.float64),
+                                               p.speed_error, p.heading_error_deg)
     t = np.arange(0.0, p.horizon_s + 1e-9, p.step_s)
     x = displacement(v0, cands, t, p.reaction_s, p.tau_s)  # (M, T, 2)
     q = walkers_p[:, None, :] + walkers_v[:, None, :] * t[None, :, None]  # (N, T, 2)

@@ -20,6 +20,7 @@ from avoidance.evade import (
     clearances,
     displacement,
     evade,
+    velocity_hypotheses,
 )
 
 P = EvadeParams()
@@ -180,3 +181,71 @@ def test_a_clearance_gain_never_gives_a_narrower_berth(v_h: float, v_p: float, t
     if plain is None or wide is None or plain[1] < 0.0:
         return
     assert min(wide[1], P.clear_cap_m) >= min(plain[1], P.clear_cap_m) - 1e-9
+
+
+@settings(max_examples=60, deadline=None)
+@given(v_h=st.floats(0.5, 2.0), v_p=st.floats(0.9, 1.6), t_meet=st.floats(0.5, 3.0), side=st.sampled_from([-1, 1]),
+       e=st.floats(0.05, 0.5), a=st.floats(0.0, 40.0))
+def test_velocity_errors_never_widen_the_clearance(v_h: float, v_p: float, t_meet: float, side: int,
+                                                  e: float, a: float) -> None:
+    """With a walker's speed and heading errors the clearance is the least over its velocity
+    hypotheses, and the track's own velocity is one of them: never more than without."""
+    wp, wv = _crossing(v_h, v_p, t_meet, side)
+    cands = candidate_velocities(P)
+    plain = clearances(cands, np.array([v_h, 0.0]), wp, wv, P)
+    wide = clearances(cands, np.array([v_h, 0.0]), wp, wv, EvadeParams(speed_error=e, heading_error_deg=a))
+    assert np.all(wide <= plain + 1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(v_h=st.floats(1.0, 2.0), v_p=st.floats(0.9, 1.6), t_meet=st.floats(0.8, 3.0), side=st.sampled_from([-1, 1]),
+       e=st.floats(0.1, 0.4))
+def test_an_evasion_with_a_speed_error_clears_the_faster_and_the_slower_walker(
+        v_h: float, v_p: float, t_meet: float, side: int, e: float) -> None:
+    """The velocity chosen with ``speed_error`` e keeps the walker clear whether it walks at
+    its track's speed, (1 − e) or (1 + e) times it, whenever some candidate does."""
+    wp, wv = _crossing(v_h, v_p, t_meet, side)
+    u_cmd = np.array([v_h, 0.0])
+    p = EvadeParams(speed_error=e)
+    out = evade(u_cmd, u_cmd, wp, wv, _free_everywhere, p)
+    if out is None:
+        for k in (1.0 - e, 1.0, 1.0 + e):
+            assert clearances(u_cmd[None, :], u_cmd, wp, k * wv, P)[0] >= 0.0
+        return
+    u, clear = out
+    if clear < 0.0:
+        return  # no candidate keeps it clear: the clearest is flown
+    for k in (1.0 - e, 1.0, 1.0 + e):
+        assert clearances(u[None, :], u_cmd, wp, k * wv, P)[0] >= -1e-9
+
+
+@settings(max_examples=40, deadline=None)
+@given(v_h=st.floats(1.0, 2.0), v_p=st.floats(0.9, 1.6), t_meet=st.floats(0.8, 3.0), e=st.floats(0.1, 0.4),
+       a=st.floats(5.0, 30.0))
+def test_velocity_errors_keep_a_mirrored_walker_mirrored(v_h: float, v_p: float, t_meet: float, e: float,
+                                                        a: float) -> None:
+    """The heading error turns the walker both ways, so the answer to a walker from the left
+    is still the mirror of the answer to one from the right (or an exact tie)."""
+    p = EvadeParams(speed_error=e, heading_error_deg=a)
+    u_cmd = np.array([v_h, 0.0])
+    outs = [evade(u_cmd, u_cmd, *_crossing(v_h, v_p, t_meet, side), _free_everywhere, p) for side in (1, -1)]
+    a_out, b_out = outs
+    assert (a_out is None) == (b_out is None)
+    if a_out is None or b_out is None:
+        return
+    assert math.isclose(a_out[1], b_out[1], abs_tol=1e-9)
+    mirrored = np.array([a_out[0][0], -a_out[0][1]])
+    if not np.allclose(mirrored, b_out[0], atol=1e-9):
+        assert math.isclose(float(np.hypot(*(a_out[0] - u_cmd))), float(np.hypot(*(b_out[0] - u_cmd))), abs_tol=1e-9)
+
+
+def test_velocity_hypotheses_are_the_scaled_and_turned_track_velocities() -> None:
+    wp, wv = np.array([[3.0, 1.0]]), np.array([[0.0, -1.2]])
+    same_p, same_v = velocity_hypotheses(wp, wv, 0.0, 0.0)
+    assert same_p is wp and same_v is wv
+    hp, hv = velocity_hypotheses(wp, wv, 0.25, 20.0)
+    assert hp.shape == (9, 2) and np.all(hp == wp)
+    speeds = sorted({round(float(np.hypot(*v)), 9) for v in hv})
+    assert speeds == [round(1.2 * 0.75, 9), 1.2, round(1.2 * 1.25, 9)]
+    turns = sorted({round(math.degrees(math.atan2(v[1], v[0])) + 90.0, 6) for v in hv})
+    assert turns == [-20.0, 0.0, 20.0]
