@@ -308,6 +308,15 @@ class CorridorConfig(_Strict):
     track_bin_deg: float = Field(default=2.0, gt=0.0, le=30.0, description="bearing bins of the obstacle segments")
     track_range_m: float = Field(default=8.0, gt=0.0, description="farther points are not tracked")
     track_max_extent_m: float = Field(default=1.2, gt=0.0, description="wider segments are not tracked")
+    track_edge_deg: float = Field(
+        default=0.0, ge=0.0,
+        description="gather, > 0: a track with a point within this of the view's edge makes no fast fit that frame "
+                    "(the edge cuts what is seen of it, and the centroid slides with the cut); 0 = off")
+    track_wide_m: float = Field(
+        default=0.0, ge=0.0,
+        description="gather, > 0: a track whose points lie in a segment wider than this makes no fast fit that frame "
+                    "(the centroid of a beam, overhang or wall slides with the part of it the gather takes, not with "
+                    "it); 0 = off")
     track_width_jump_m: float = Field(default=0.25, gt=0.0, description="a segment this much wider or narrower starts its track again")
     track_gate_m: float = Field(default=0.6, gt=0.0, description="a segment continues a track predicted this near")
     track_window_s: float = Field(default=1.0, gt=0.0, description="velocity: slope of the centroids over this window")

@@ -18,6 +18,11 @@ clearance and that the static obstacles allow (``max_speed``: the speed the law 
 from along that direction), less ``clear_gain`` per metre of clearance beyond it (up to
 ``clear_cap_m``: a wider berth is worth some deviation, the walker's velocity is uncertain);
 if none keeps it, by the one whose least clearance is largest.
+With ``evade_speed_error`` e and ``evade_heading_error_deg`` a, each walker is planned against
+several velocity hypotheses (:func:`velocity_hypotheses`: its track's speed times 1 − e, 1 and
+1 + e, along its track's direction turned −a, 0 and +a): a velocity keeps the walker clear only
+if it keeps every hypothesis clear. The tracker's speeds spread 0.77-1.22 times the truth
+(p10-p90) and its directions 12° (median; docs/stack.md, twenty-eighth session).
 The nose keeps the law's course, so the cameras keep looking where the law looks.
 
 Pure functions; the state (walkers kept beyond the view for ``evade_coast_s``) lives in

@@ -380,7 +380,11 @@ class AvoidancePipeline:
             return None
         c, s = math.cos(yaw), math.sin(yaw)
         ne = np.stack([n + pts_fr[:, 0] * c - pts_fr[:, 1] * s, e + pts_fr[:, 0] * s + pts_fr[:, 1] * c], axis=1)
-        self.tracker.update(ne, (n, e), t_ns, velocity_ne_mps)
+        view = None if self.corridor is None else (yaw, self.corridor.view_half_rad)
+        if isinstance(self.tracker, GatherTracker):
+            self.tracker.update(ne, (n, e), t_ns, velocity_ne_mps, view)
+        else:
+            self.tracker.update(ne, (n, e), t_ns, velocity_ne_mps)
         if self.cfg.corridor.predict_s <= 0:
             return None  # the tracker serves the walkers (evade_s) only
         p_ne, v_ne = self.tracker.moving_points()

@@ -32,6 +32,11 @@ Instead, each track gathers this frame's face points within ``track_gather_m`` o
 Kalman filter (constant velocity, filterpy) predicts it, most-seen tracks first, whatever the
 segments say; their centroid updates the filter, whose measurement noise is long along the line
 of sight (range) and narrow across it (bearing). Segments of points no track took start tracks.
+Two guards keep a gathered part of something static from sliding into a walker (both off by
+default): with ``track_edge_deg`` a track with a point that near the view's edge makes no fast
+fit that frame (the edge cuts what is seen of it, and the cut moves with the vehicle), and with
+``track_wide_m`` neither does one whose points lie in a segment wider than that (a beam, an
+overhang or a wall, whose gathered 0.5 m slides along it as the view of it changes).
 """
 
 from __future__ import annotations
@@ -99,6 +104,33 @@ def segments(points_ne: F64, position_ne: tuple[float, float], cfg: CorridorConf
     member = occ[bi] & (r <= rmin[bi] + 0.4) & (r <= cfg.track_range_m)
     lab[member] = seg[bi[member]]
     return lab, k + 1
+
+
+def in_wide_segment(points_ne: F64, lab: NDArray[np.int32], member: NDArray[np.bool_], wide_m: float) -> bool:
+    """Whether any segment (``lab``, :func:`segments`) that holds a point of ``member`` is wider
+    than ``wide_m`` (its largest extent in N or E): the points a track gathered are then part of
+    something larger, a beam, an overhang or a wall, whose gathered centroid slides with the
+    track's gate along it while the object stands still."""
+    for s in np.unique(lab[member]):
+        if s < 0:
+            continue
+        sp = points_ne[lab == s]
+        if float(np.max(sp.max(axis=0) - sp.min(axis=0))) > wide_m:
+            return True
+    return False
+
+
+def at_view_edge(points_ne: F64, position_ne: F64, view: tuple[float, float] | None, edge_deg: float
+                 ) -> NDArray[np.bool_]:
+    """Which points lie within ``edge_deg`` of the edge of the view (``view``: yaw, half the
+    horizontal field of view, rad) seen from ``position_ne``; none when ``edge_deg`` is 0 or the
+    view is not known."""
+    if edge_deg <= 0 or view is None or not len(points_ne):
+        return np.zeros(len(points_ne), dtype=bool)
+    yaw, half = view
+    bearing = np.arctan2(points_ne[:, 1] - position_ne[1], points_ne[:, 0] - position_ne[0]) - yaw
+    off = np.abs((bearing + math.pi) % (2.0 * math.pi) - math.pi)
+    return np.asarray(off >= half - math.radians(edge_deg), dtype=bool)
 
 
 def slowest_speed(v: F64, velocity_ne: tuple[float, float] | None, scale_error: float) -> float:
@@ -340,13 +372,15 @@ class GatherTracker:
             tr.kf.predict(F=f_mat, Q=q)
 
     def update(self, points_ne: F64, position_ne: tuple[float, float], t_ns: int,
-               velocity_ne: tuple[float, float] | None = None) -> None:
+               velocity_ne: tuple[float, float] | None = None, view: tuple[float, float] | None = None) -> None:
         """Predict every track to ``t_ns``, let each gather its points (most hits first), start
-        tracks from the segments left, drop tracks unseen for ``track_window_s``."""
+        tracks from the segments left, drop tracks unseen for ``track_window_s``. ``view``:
+        (yaw, half the horizontal field of view), rad, for ``track_edge_deg``."""
         cfg = self.cfg
         pos = np.asarray(position_ne, dtype=np.float64)
         lab, n = segments(points_ne, position_ne, cfg)
         face = lab >= 0
+        at_edge = at_view_edge(points_ne, pos, view, cfg.track_edge_deg)
         self._predict(t_ns)
         taken = np.zeros(len(points_ne), dtype=bool)
         self.moving_mask = np.zeros(len(points_ne), dtype=bool)
@@ -365,7 +399,9 @@ class GatherTracker:
             seen.add(ti)
             tr.t_ns, tr.hits, tr.points_ne = t_ns, tr.hits + 1, points_ne[m]
             fast = tr.hits >= cfg.track_min_hits and (
-                slowest_speed(tr.velocity, velocity_ne, cfg.track_scale_error) >= cfg.track_min_speed_mps)
+                slowest_speed(tr.velocity, velocity_ne, cfg.track_scale_error) >= cfg.track_min_speed_mps) and not (
+                bool(at_edge[m].any())
+                or (cfg.track_wide_m > 0 and in_wide_segment(points_ne, lab, m, cfg.track_wide_m)))
             tr.fast_fits = tr.fast_fits + 1 if fast else 0
             tr.moving = tr.fast_fits >= cfg.track_persist
             if tr.moving:

@@ -10,12 +10,19 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from avoidance.config import CorridorConfig
 from avoidance.corridor import free_distance, free_distance_moving
-from avoidance.tracks import GatherTracker, MotionTracker, cross_speed, segments, walker_states
+from avoidance.tracks import (
+    GatherTracker,
+    MotionTracker,
+    cross_speed,
+    in_wide_segment,
+    segments,
+    walker_states,
+)
 
 CFG = CorridorConfig(predict_s=1.5)
 TRACKERS = pytest.mark.parametrize("make", [MotionTracker, GatherTracker], ids=["slope", "gather"])
@@ -275,3 +282,85 @@ def test_a_face_whose_range_drifts_is_no_walker_and_a_crossing_person_is():
     assert len(walkers) == 1
     assert len(walker_states(tr.moving_states(), (float(eye[0]), float(eye[1])),
                              cfg.model_copy(update={"evade_min_cross_mps": 2.0}))) == 0
+
+
+def _beam_scene(k: int, speed: float, east_m: float, half_fov_deg: float, rng: np.random.Generator
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Frame ``k`` (10 Hz) of a static beam along the path, 4-10 m ahead and ``east_m`` to the
+    side, from a vehicle flying north at ``speed``: the beam's face within the view (±
+    ``half_fov_deg``) and the tracked range (8 m), every range 3 % noisy. The view's edge and
+    the range cut slide along the beam as the vehicle flies: the part seen moves, the beam
+    does not."""
+    eye = np.array([speed * k * 0.1, 0.0])
+    n = np.arange(4.0, 10.0, 0.05)
+    pts = np.stack([n, np.full_like(n, east_m)], axis=1)
+    d = pts - eye
+    seen = (np.degrees(np.abs(np.arctan2(d[:, 1], d[:, 0]))) <= half_fov_deg) & (np.hypot(*d.T) <= 8.0)
+    pts = pts[seen]
+    return eye + (pts - eye) * (1.0 + rng.normal(0.0, 0.03, (len(pts), 1))), eye
+
+
+def _beam_walker_frames(cfg: CorridorConfig, speed: float, east_m: float, seed: int) -> int:
+    half = 55.0
+    tr = GatherTracker(cfg)
+    rng = np.random.default_rng(seed)
+    frames = 0
+    for k in range(60):
+        pts, eye = _beam_scene(k, speed, east_m, half, rng)
+        pos = (float(eye[0]), float(eye[1]))
+        tr.update(pts, pos, k * DT_NS, (speed, 0.0), (0.0, math.radians(half)))
+        frames += bool(walker_states(tr.moving_states(), pos, cfg))
+    return frames
+
+
+WALKER_CFG = CorridorConfig(evade_s=3.0, evade_min_fits=6, evade_min_cross_mps=0.6, track_filter="gather")
+
+
+def test_a_beam_beside_the_path_makes_walkers_without_the_guards():
+    """The failure the guards are for (obstacle_3d, held-out seed 44711: every flight met a
+    false walker): the gathered part of a static beam slides along it with the view's edge."""
+    assert _beam_walker_frames(WALKER_CFG, 1.0, 1.5, 0) >= 5
+
+
+@settings(max_examples=40, deadline=None)
+@given(speed=st.floats(0.8, 2.0), east_m=st.sampled_from([-2.5, -2.0, -1.5, 1.5, 2.0, 2.5]),
+       seed=st.integers(0, 2**31 - 1))
+@example(speed=1.3125, east_m=-1.5, seed=0)
+def test_a_beam_beside_the_path_is_no_walker_with_the_guards(speed, east_m, seed):
+    """``track_edge_deg`` 5 (a track with a point within 5° of the view's edge makes no fast fit)
+    and ``track_wide_m`` 1.5 (nor one whose points lie in a segment wider than 1.5 m): the beam's
+    sliding cut never becomes a walker. The example is hypothesis' find against the edge guard
+    alone: 2.7 m from the beam's far end, 33° off the nose, the gathered part of the beam 0.2 m
+    inside the 5° slid north at 1.26 m/s; the beam's segment was wider than 1.5 m."""
+    cfg = WALKER_CFG.model_copy(update={"track_edge_deg": 5.0, "track_wide_m": 1.5})
+    assert _beam_walker_frames(cfg, speed, east_m, seed) == 0
+
+
+@settings(max_examples=30, deadline=None)
+@given(walk=st.floats(0.9, 1.6), side=st.sampled_from([-1.0, 1.0]), vehicle_speed=st.floats(0.0, 1.5),
+       scale=st.floats(0.9, 1.1), split=st.booleans())
+def test_the_crossing_person_is_still_a_walker_with_the_guards(walk, side, vehicle_speed, scale, split):
+    """The guards cost the crossing person (the scene above, inside a 150° view) nothing: it is a
+    walker after 1.6 s with ``track_edge_deg`` 5 and ``track_wide_m`` 1.5, as without them."""
+    cfg = WALKER_CFG.model_copy(update={"track_edge_deg": 5.0, "track_wide_m": 1.5})
+    tr = GatherTracker(cfg)
+    for k in range(17):
+        pts, eye, person = _crossing_scene(k, walk, side, vehicle_speed, scale, split)
+        tr.update(pts, (float(eye[0]), float(eye[1])), k * DT_NS, (vehicle_speed, 0.0), (0.0, math.radians(75.0)))
+    walkers = walker_states(tr.moving_states(), (float(eye[0]), float(eye[1])), cfg)
+    assert len(walkers) == 1 and float(np.hypot(*(walkers[0][1] - person))) < 1.0
+
+
+def test_in_wide_segment_looks_at_the_whole_segment_of_the_gathered_points():
+    """``track_wide_m``: a track that gathered 0.5 m of a 3 m beam lies in a wide segment; one on
+    a 0.5 m person does not; points in no segment (label −1) never count."""
+    eye = np.zeros(2)
+    beam = np.stack([np.full(61, 4.0), np.linspace(-1.5, 1.5, 61)], axis=1)
+    lab, _n = segments(beam, (0.0, 0.0), CFG)
+    gathered = np.abs(beam[:, 1]) < 0.25
+    assert in_wide_segment(beam, lab, gathered, 1.5)
+    assert not in_wide_segment(beam, lab, gathered, 3.5)
+    person = _face(np.array([4.0, 0.0]), 0.25, eye)
+    lab_p, _ = segments(person, (0.0, 0.0), CFG)
+    assert not in_wide_segment(person, lab_p, np.ones(len(person), dtype=bool), 1.5)
+    assert not in_wide_segment(beam, np.full(len(beam), -1, dtype=np.int32), gathered, 0.1)
